@@ -1,0 +1,192 @@
+"""Σ_Full: the Aerobat as a discrete MultibodyPlant (SAP) with loop-closed armwings.
+
+The model (models/aerobat.sdf, written by model_file.py) is a free-floating body and two mirror-image
+armwings. Each armwing is a tree — body–crank–coupler–link 4–link 5–link 6 and body–humerus–radius —
+whose three loops are closed by ball constraints at J4, J8 and J10 (the paper's holonomic constraint
+y1 = h1(x)). Ball constraints need SAP, so the plant is discrete. Inside the links, prismatic joints carry
+the regulators: their positions *are* the lengths L3b, L5a, L5b in metres, so a regulator really changes
+the linkage geometry.
+
+Eight actuators are PD-controlled by the plant itself (SAP treats the PD terms implicitly, so stiff gains
+are stable): the two cranks, driven by the generator's desired crank state, and the six regulator joints,
+which follow the regulator servos' lengths and rates. `desired_state_from_commands` maps
+[crank angles (2), crank rates (2)] and [lengths (6), rates (6)] onto the plant's desired-state port.
+
+Frames: world W z up; body B at the body's centre of mass, x forward, y left, z up. Each wing link L has
+its frame at its pivot with R_BL = RotX(s·θ_L), s = +1 left and −1 right, θ_L its absolute planar angle
+from kinematics.py; a link-planar point (a, b) with chordwise offset x is p_LQ = (x, s·a, b).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialVelocity
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import JointActuatorIndex, PdControllerGains
+from pydrake.systems.framework import Context, DiagramBuilder
+
+from aerobat_drake.config import check_positive, check_range, validate
+from aerobat_drake.kinematics import ArmwingGeometry, armwing_rates, solve_armwing
+from aerobat_drake.model_file import MODEL_URL, MODELS_DIR, SIDES, ModelConfig, aerobat_sdf, loop_closures
+
+REGULATOR_NAMES = tuple(f"{side}_{name}" for side, _ in SIDES for name in ("l3b", "l5a", "l5b"))
+"""The six regulators in the order used by every port of this package."""
+CRANK_JOINTS = tuple(f"{side}_crank_joint" for side, _ in SIDES)
+WING_BODIES = tuple(f"{side}_{part}" for side, _ in SIDES for part in ("humerus", "radius"))
+"""The bodies that carry membrane (and aerodynamic strips)."""
+
+
+@dataclasses.dataclass
+class PlantConfig:
+    """Σ_Full: the multibody plant and its built-in actuator servos."""
+
+    time_step: float = 1e-4
+    """Discrete step of the plant, s (the paper's integration step)."""
+    free_floating: bool = True
+    """False welds the body to the world (for bench tests of the linkage)."""
+    gravity: float = 9.81
+    """Magnitude of gravity along −z of W, m/s²."""
+    model: ModelConfig = dataclasses.field(default_factory=ModelConfig)
+    crank_kp: float = 50.0
+    """Stiffness of the crank motor's position loop, N·m/rad."""
+    crank_kd: float = 0.05
+    """Damping of the crank motor's position loop, N·m·s/rad."""
+    regulator_kp: float = 1.0e8
+    """Stiffness with which a regulator joint follows its servo's length, N/m."""
+    regulator_kd: float = 1.0e3
+    """Damping with which a regulator joint follows its servo's rate, N·s/m."""
+
+    def validate(self, path: str) -> None:
+        check_positive(f"{path}.time_step", self.time_step)
+        check_range(f"{path}.time_step", self.time_step, 1e-6, 1e-2)
+        check_range(f"{path}.gravity", self.gravity, 0.0, 100.0)
+        for name in ("crank_kp", "crank_kd", "regulator_kp", "regulator_kd"):
+            check_positive(f"{path}.{name}", getattr(self, name))
+
+
+@dataclasses.dataclass
+class AerobatPlant:
+    """Handles to the Aerobat's plant inside a diagram, and helpers that read or set its state."""
+
+    plant: MultibodyPlant
+    scene_graph: object
+    model_instance: object
+    config: PlantConfig
+    geometry: ArmwingGeometry
+
+    @property
+    def body(self):
+        """The free (or welded) body, frame B at its centre of mass."""
+        return self.plant.GetBodyByName("body", self.model_instance)
+
+    def joint(self, name: str):
+        return self.plant.GetJointByName(name, self.model_instance)
+
+    def set_posture(self, plant_context: Context, crank_angle: float, regulator_lengths, crank_rate: float = 0.0,
+                    regulator_rates=np.zeros(6)) -> None:
+        """Sets every wing joint to the assembled linkage (positions and velocities that satisfy the loop
+        constraints), from the crank angle θ1 (rad), its rate (rad/s) and the six regulator lengths (m)
+        and rates (m/s), both wings the same crank angle."""
+        regulator_lengths = np.asarray(regulator_lengths, dtype=float)
+        regulator_rates = np.asarray(regulator_rates, dtype=float)
+        q, v = self.plant.GetPositions(plant_context), self.plant.GetVelocities(plant_context)
+        for k, (side, _) in enumerate(SIDES):
+            lengths, rates = regulator_lengths[3 * k:3 * k + 3], regulator_rates[3 * k:3 * k + 3]
+            pose = solve_armwing(crank_angle, *lengths, geometry=self.geometry)
+            t2, t3, t5, t6, t8, t9 = pose.unknowns
+            d2, d3, d5, d6, d8, d9 = armwing_rates(pose, crank_rate, rates, self.geometry)
+            joint_values = {
+                "crank_joint": (crank_angle, crank_rate),
+                "coupler_joint": (t2 - crank_angle, d2 - crank_rate),
+                "link4_joint": (t3 - t2, d3 - d2),
+                "link5_joint": (t8 - t3, d8 - d3),
+                "link6_joint": (t9 - t8, d9 - d8),
+                "shoulder": (t5, d5),
+                "elbow": (t6 - t5, d6 - d5),
+                "l3b": (lengths[0], rates[0]),
+                "l5a": (lengths[1], rates[1]),
+                "l5b": (lengths[2], rates[2]),
+            }
+            for name, (position, velocity) in joint_values.items():
+                joint = self.joint(f"{side}_{name}")
+                q[joint.position_start()] = position
+                v[joint.velocity_start()] = velocity
+        self.plant.SetPositions(plant_context, q)
+        self.plant.SetVelocities(plant_context, v)
+
+    def set_body_state(self, plant_context: Context, X_WB: RigidTransform, V_WB: SpatialVelocity) -> None:
+        """Sets the free body's pose and spatial velocity (in W)."""
+        self.plant.SetFreeBodyPose(plant_context, self.body, X_WB)
+        self.plant.SetFreeBodySpatialVelocity(self.body, V_WB, plant_context)
+
+    def joint_positions(self, plant_context: Context, names) -> np.ndarray:
+        """Positions of the named joints (rad or m)."""
+        q = self.plant.GetPositions(plant_context)
+        return np.array([q[self.joint(n).position_start()] for n in names])
+
+    def shoulder_and_elbow(self, plant_context: Context) -> np.ndarray:
+        """[left shoulder θ5, left elbow θ6 − θ5, right shoulder, right elbow], rad."""
+        return self.joint_positions(plant_context, [f"{side}_{j}" for side, _ in SIDES for j in ("shoulder", "elbow")])
+
+    def loop_closure_gaps(self, plant_context: Context) -> np.ndarray:
+        """Distance between the two points of each loop closure (left J4, J8, J10, right ...), m."""
+        gaps = []
+        for closure in loop_closures(self.config.model, self.geometry):
+            frame_a = self.plant.GetBodyByName(closure.body_a, self.model_instance).body_frame()
+            frame_b = self.plant.GetBodyByName(closure.body_b, self.model_instance).body_frame()
+            p_WP = self.plant.CalcPointsPositions(plant_context, frame_a, np.array(closure.p_AP), self.plant.world_frame())
+            p_WQ = self.plant.CalcPointsPositions(plant_context, frame_b, np.array(closure.p_BQ), self.plant.world_frame())
+            gaps.append(float(np.linalg.norm(p_WP - p_WQ)))
+        return np.array(gaps)
+
+    def desired_state_from_commands(self) -> np.ndarray:
+        """Matrix P with x_desired = P · [crank angles (2), crank rates (2), lengths (6), rates (6)].
+
+        x_desired is the plant's desired-state port of the model instance: the positions then the
+        velocities of the PD-controlled actuators, in actuator order.
+        """
+        actuated = [self.plant.get_joint_actuator(i).joint().name() for i in self.plant.GetJointActuatorIndices(self.model_instance)]
+        n_crank, n_reg = len(CRANK_JOINTS), len(REGULATOR_NAMES)
+        column_of = {}
+        for k, name in enumerate(CRANK_JOINTS):
+            column_of[name] = (k, n_crank + k)
+        for k, name in enumerate(REGULATOR_NAMES):
+            column_of[name] = (2 * n_crank + k, 2 * n_crank + n_reg + k)
+        n = len(actuated)
+        P = np.zeros((2 * n, 2 * (n_crank + n_reg)))
+        for row, name in enumerate(actuated):
+            position_column, velocity_column = column_of[name]
+            P[row, position_column] = 1.0
+            P[n + row, velocity_column] = 1.0
+        return P
+
+
+def add_aerobat(builder: DiagramBuilder, config: PlantConfig = PlantConfig(),
+                geometry: ArmwingGeometry = ArmwingGeometry()) -> AerobatPlant:
+    """Adds the Aerobat's MultibodyPlant (discrete, SAP) and a SceneGraph to `builder`; finalizes it."""
+    validate(config, "plant")
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=config.time_step, discrete_contact_approximation="sap"), builder)
+    plant.set_name("aerobat_plant")
+    parser = Parser(plant)
+    parser.package_map().AddPackageXml(str(MODELS_DIR / "package.xml"))
+    if config.model == ModelConfig() and geometry == ArmwingGeometry():
+        (model_instance,) = parser.AddModels(url=MODEL_URL)
+    else:
+        (model_instance,) = parser.AddModelsFromString(aerobat_sdf(config.model, geometry), "sdf")
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -config.gravity])
+    if not config.free_floating:
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("body", model_instance))
+    # (GetJointActuatorIndices(model_instance) is empty before Finalize, so walk all actuators.)
+    for index in range(plant.num_actuators()):
+        actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(index))
+        if actuator.joint().name() in CRANK_JOINTS:
+            actuator.set_controller_gains(PdControllerGains(p=config.crank_kp, d=config.crank_kd))
+        else:
+            actuator.set_controller_gains(PdControllerGains(p=config.regulator_kp, d=config.regulator_kd))
+    plant.Finalize()
+    return AerobatPlant(plant, scene_graph, model_instance, config, geometry)

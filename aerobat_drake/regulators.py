@@ -1,0 +1,151 @@
+"""The six regulators: small length actuators inside the armwing links (L3b, L5a, L5b of each wing).
+
+Each regulator is a critically damped second-order servo (the reference's model),
+
+    L̈ = ωn²·(Ω_clamped − L) − 2ζωn·L̇,
+
+with Ω the commanded length clamped to the regulator's stroke, and a rate limit |L̇| <= v_max: once the rate
+reaches the limit, the acceleration that would exceed it is cut to zero. The reference gives no rate limit;
+the default v_max = 0.3 m/s is our assumption, chosen so that only steps of more than about 8 mm (over half
+the L3b stroke) reach it at ωn = 100 rad/s. Because the servo neither overshoots (ζ >= 1) nor is ever
+commanded outside the stroke, the lengths stay inside their strokes.
+
+The output [L, L̇] drives the plant's prismatic regulator joints (their PD set point). A command outside its
+stroke is clamped and counted: a per-step bookkeeping update counts each new command sample once per
+clamped channel (the clamp itself is applied directly in the dynamics, so there is no delay).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.systems.framework import (BasicVector, Context, ContinuousState, ContinuousStateIndex, DiscreteValues,
+                                       LeafSystem)
+
+from aerobat_drake.config import ConfigError, check_interval, check_positive, check_range
+from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
+
+_REFERENCE_STROKES = {s.name: (s.minimum, s.maximum) for s in REGULATOR_STROKES}
+
+
+@dataclasses.dataclass
+class RegulatorConfig:
+    """Servo dynamics and strokes of the regulators (the same for both wings)."""
+
+    natural_frequency: float = 100.0
+    """ωn of each servo, rad/s (the reference's model)."""
+    damping_ratio: float = 1.0
+    """ζ of each servo (critically damped in the reference's model); >= 1 so that it never overshoots."""
+    max_rate: float = 0.3
+    """Rate limit v_max, m/s [A]."""
+    l3b_stroke: list[float] = dataclasses.field(default_factory=lambda: list(_REFERENCE_STROKES["l3b"]))
+    """[min, max] of L3b, m (the linkage assembles over a full crank turn everywhere in the reference's range)."""
+    l5a_stroke: list[float] = dataclasses.field(default_factory=lambda: list(_REFERENCE_STROKES["l5a"]))
+    """[min, max] of L5a, m."""
+    l5b_stroke: list[float] = dataclasses.field(default_factory=lambda: list(_REFERENCE_STROKES["l5b"]))
+    """[min, max] of L5b, m."""
+
+    def validate(self, path: str) -> None:
+        check_positive(f"{path}.natural_frequency", self.natural_frequency)
+        check_range(f"{path}.damping_ratio", self.damping_ratio, 1.0, 10.0)
+        check_positive(f"{path}.max_rate", self.max_rate)
+        for name, reference in _REFERENCE_STROKES.items():
+            stroke = getattr(self, f"{name}_stroke")
+            if len(stroke) != 2:
+                raise ConfigError(f"{path}.{name}_stroke = {stroke!r} is invalid: must be [min, max] in metres")
+            check_interval(f"{path}.{name}_stroke", stroke[0], stroke[1], within=reference)
+
+    def stroke_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bounds of the six regulators [left L3b, L5a, L5b, right L3b, L5a, L5b], m."""
+        strokes = [self.l3b_stroke, self.l5a_stroke, self.l5b_stroke]
+        lower = np.array([s[0] for s in strokes] * 2)
+        upper = np.array([s[1] for s in strokes] * 2)
+        return lower, upper
+
+    def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B) of one servo with state [L, L̇] and input Ω: the paper's eq. (3) for one regulator."""
+        wn, zeta = self.natural_frequency, self.damping_ratio
+        return np.array([[0.0, 1.0], [-wn**2, -2 * zeta * wn]]), np.array([[0.0], [wn**2]])
+
+
+class RegulatorActuators(LeafSystem):
+    """Six second-order regulator servos with stroke clamping and a rate limit.
+
+    Input port ``commanded_lengths`` (6, m). Output ports ``state`` ([L (6), L̇ (6)], m and m/s; the plant's
+    regulator set point), ``lengths`` (6, m) and ``clamp_count`` (1: channels clamped so far, counted once per
+    new command sample). Continuous state [L, L̇]; discrete state [last command (6), clamp count (1)].
+    """
+
+    def __init__(self, config: RegulatorConfig = RegulatorConfig()):
+        super().__init__()
+        config.validate("regulators")
+        self._config = config
+        self._lower, self._upper = config.stroke_limits()
+        self._wn2 = config.natural_frequency**2
+        self._two_zeta_wn = 2 * config.damping_ratio * config.natural_frequency
+        self.set_name("regulators")
+        nominal = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
+        self._command = self.DeclareVectorInputPort("commanded_lengths", 6)
+        self.DeclareContinuousState(BasicVector(np.concatenate([nominal, np.zeros(6)])), 6, 6, 0)
+        self._bookkeeping = self.DeclareDiscreteState(np.concatenate([nominal, [0.0]]))
+        self.DeclarePerStepDiscreteUpdateEvent(self._count_clamps)
+        self._state_output = self.DeclareStateOutputPort("state", ContinuousStateIndex(0))
+        self._lengths_output = self.DeclareVectorOutputPort(
+            "lengths", 6, self._calc_lengths, prerequisites_of_calc={self.xc_ticket()})
+        self._clamp_output = self.DeclareVectorOutputPort(
+            "clamp_count", 1, self._calc_clamp_count, prerequisites_of_calc={self.xd_ticket()})
+
+    @property
+    def config(self) -> RegulatorConfig:
+        return self._config
+
+    def get_commanded_lengths_input_port(self):
+        return self._command
+
+    def get_state_output_port(self):
+        return self._state_output
+
+    def get_lengths_output_port(self):
+        return self._lengths_output
+
+    def get_clamp_count_output_port(self):
+        return self._clamp_output
+
+    def set_state(self, context: Context, lengths, rates=np.zeros(6)) -> None:
+        """Sets the servo lengths (m) and rates (m/s) in this system's context; lengths must lie inside the
+        strokes. The last command is set to the lengths, so holding them is not counted as a new command."""
+        lengths = np.asarray(lengths, dtype=float)
+        if np.any(lengths < self._lower - 1e-12) or np.any(lengths > self._upper + 1e-12):
+            raise ValueError(f"regulator lengths {lengths.tolist()} m lie outside the strokes "
+                             f"[{self._lower.tolist()}, {self._upper.tolist()}]")
+        context.SetContinuousState(np.concatenate([lengths, np.asarray(rates, dtype=float)]))
+        context.SetDiscreteState(np.concatenate([lengths, [0.0]]))
+
+    def clamp(self, command: np.ndarray) -> np.ndarray:
+        """The command limited to the strokes, m."""
+        return np.clip(command, self._lower, self._upper)
+
+    def DoCalcTimeDerivatives(self, context: Context, derivatives: ContinuousState) -> None:
+        x = context.get_continuous_state_vector().CopyToVector()
+        lengths, rates = x[:6], x[6:]
+        command = self.clamp(self._command.Eval(context))
+        acceleration = self._wn2 * (command - lengths) - self._two_zeta_wn * rates
+        limit = self._config.max_rate
+        saturated = ((rates >= limit) & (acceleration > 0)) | ((rates <= -limit) & (acceleration < 0))
+        acceleration[saturated] = 0.0
+        derivatives.get_mutable_vector().SetFromVector(np.concatenate([rates, acceleration]))
+
+    def _count_clamps(self, context: Context, discrete_state: DiscreteValues) -> None:
+        command = self._command.Eval(context)
+        previous = context.get_discrete_state_vector().CopyToVector()
+        if np.array_equal(command, previous[:6]):
+            return
+        clamped = int(np.count_nonzero((command < self._lower) | (command > self._upper)))
+        discrete_state.set_value(np.concatenate([command, [previous[6] + clamped]]))
+
+    def _calc_lengths(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_continuous_state_vector().CopyToVector()[:6])
+
+    def _calc_clamp_count(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector([context.get_discrete_state_vector()[6]])

@@ -1,0 +1,12 @@
+"""Rewrites aerobat_drake/models/aerobat.sdf and its membrane meshes from the reference geometry."""
+
+from aerobat_drake.model_file import write_model_files
+
+
+def main() -> None:
+    for path in write_model_files():
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
