@@ -79,6 +79,15 @@ def _check_yaml_against_schema(data, schema, path: str) -> None:
                 raise ConfigError(f"{path}.{key} is not a known field; the fields of {path} are {sorted(known)}")
             _check_yaml_against_schema(value, hints[key], f"{path}.{key}")
         return
+    if hasattr(schema, "__fields__") and isinstance(schema.__fields__, tuple):  # a C++ struct bound by pydrake
+        if not isinstance(data, dict):
+            _fail(path, data, f"must be a mapping of the fields of {schema.__name__}")
+        hints = {f.name: f.type for f in schema.__fields__}
+        for key, value in data.items():
+            if key not in hints:
+                raise ConfigError(f"{path}.{key} is not a known field; the fields of {path} are {sorted(hints)}")
+            _check_yaml_against_schema(value, hints[key], f"{path}.{key}")
+        return
     origin = typing.get_origin(schema)
     args = typing.get_args(schema)
     if origin in (list, tuple, typing.List, typing.Tuple) and args:
@@ -110,14 +119,14 @@ def _check_yaml_against_schema(data, schema, path: str) -> None:
 
 
 def validate(config, path: str) -> None:
-    """Runs `config.validate(path)` and that of every nested config dataclass."""
-    own = getattr(config, "validate", None)
-    if own is not None:
-        own(path)
+    """Runs `validate(path)` of every nested config dataclass, then `config.validate(path)`."""
     for field in dataclasses.fields(config):
         value = getattr(config, field.name)
         if dataclasses.is_dataclass(value) and not isinstance(value, type):
             validate(value, f"{path}.{field.name}")
+    own = getattr(config, "validate", None)
+    if own is not None:
+        own(path)
 
 
 def load_typed(schema, *, filename: str | Path | None = None, data: str | None = None, path: str = "scenario"):

@@ -5,7 +5,6 @@ desired crank state θ1(t) = θ1(0) + 2πf·t, θ̇1 = 2πf, the same for both c
 mirror of the left one, so the same planar angle turns both wings together).
 """
 
-from __future__ import annotations
 
 import dataclasses
 import math

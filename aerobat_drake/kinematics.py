@@ -77,9 +77,9 @@ class RegulatorStroke:
 
 
 REGULATOR_STROKES = (
-    RegulatorStroke("l3b", 5.877 * _MM, 20.13 * _MM, 6.71 * _MM),
-    RegulatorStroke("l5a", 9.792 * _MM, 18.428 * _MM, 11.18 * _MM),
-    RegulatorStroke("l5b", 8.759 * _MM, 11.655 * _MM, 10.0 * _MM),
+    RegulatorStroke("l3b", 5.877e-3, 20.13e-3, 6.71e-3),
+    RegulatorStroke("l5a", 9.792e-3, 18.428e-3, 11.18e-3),
+    RegulatorStroke("l5b", 8.759e-3, 11.655e-3, 10.0e-3),
 )
 """The three regulators of one wing, in the order (L3b, L5a, L5b) used everywhere in this package."""
 

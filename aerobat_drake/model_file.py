@@ -11,7 +11,6 @@ p_LQ = (x, s·a, b). Link poses in the file are written at the zero configuratio
 open); the loops are closed by `drake:ball_constraint`s at J4, J8 and J10.
 """
 
-from __future__ import annotations
 
 import dataclasses
 import math
@@ -27,6 +26,8 @@ SIDES = (("left", 1.0), ("right", -1.0))
 """The two armwings and their mirror signs s."""
 
 MODELS_DIR = Path(__file__).parent / "models"
+HARD_STOP_MARGIN = 0.1 * _MM
+"""How far beyond its stroke a regulator joint's hard stop lies, m."""
 MODEL_URL = "package://aerobat_drake/aerobat.sdf"
 
 # Membrane planform for the visual geometry: (spanwise station from the centre line, chord, quarter-chord
@@ -55,8 +56,11 @@ class ModelConfig:
     link4_mass: float = 0.19e-3
     link5_mass: float = 0.55e-3
     link6_mass: float = 0.18e-3
-    slider_mass: float = 0.01e-3
-    """Each regulator slider (three per wing), taken out of the body mass."""
+    slider_mass: float = 0.1e-3
+    """Moving part of each regulator (three per wing), taken out of the body mass. [A] The reference gives no
+    regulator mass; 0.1 g is the order of a micro linear actuator's carriage. It also sets how stiffly SAP
+    can hold the slider at its set point (SAP regularises constraints by the effective mass they act on):
+    with 0.01 g the sliders yield by tens of micrometres under the linkage loads."""
 
     def validate(self, path: str) -> None:
         check_range(f"{path}.wing_plane_x", self.wing_plane_x, -0.1, 0.1)
@@ -152,7 +156,7 @@ class LoopClosure:
     p_BQ: tuple[float, float, float]
 
 
-def loop_closures(config: "ModelConfig", geometry: ArmwingGeometry = ArmwingGeometry()) -> list[LoopClosure]:
+def loop_closures(config: ModelConfig, geometry: ArmwingGeometry = ArmwingGeometry()) -> list[LoopClosure]:
     """The six loop closures, J4 (coupler–lever), J8 (link 5–body at P8) and J10 (link 6–radius) per wing."""
     g = geometry
     closures = []
@@ -295,7 +299,9 @@ def aerobat_sdf(config: ModelConfig = ModelConfig(), geometry: ArmwingGeometry =
                          + _bone_visual("strut", (0, 0, 0), _planar(s, g.l7b, g.l7c), 1.0 * _MM, bone)
                          + membrane("distal")))
         x_axis = (s, 0, 0)  # positive joint angle = positive planar rotation of this wing
-        strokes = {st.name: (st.minimum, st.maximum) for st in REGULATOR_STROKES}
+        # Hard stops just outside each regulator's stroke: a backstop that the servo (which clamps its
+        # command to the stroke) never reaches, so that it does not fight the servo at the stroke ends.
+        strokes = {st.name: (st.minimum - HARD_STOP_MARGIN, st.maximum + HARD_STOP_MARGIN) for st in REGULATOR_STROKES}
         out.append(_joint(n + "crank_joint", "revolute", "body", n + "crank", x_axis, actuated=True))
         out.append(_joint(n + "coupler_joint", "revolute", n + "crank", n + "coupler", x_axis))
         out.append(_joint(n + "link4_joint", "revolute", n + "coupler", n + "link4", x_axis))

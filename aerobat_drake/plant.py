@@ -17,7 +17,6 @@ its frame at its pivot with R_BL = RotX(s·θ_L), s = +1 left and −1 right, θ
 from kinematics.py; a link-planar point (a, b) with chordwise offset x is p_LQ = (x, s·a, b).
 """
 
-from __future__ import annotations
 
 import dataclasses
 
@@ -121,12 +120,15 @@ class AerobatPlant:
     def set_body_state(self, plant_context: Context, X_WB: RigidTransform, V_WB: SpatialVelocity) -> None:
         """Sets the free body's pose and spatial velocity (in W)."""
         self.plant.SetFreeBodyPose(plant_context, self.body, X_WB)
-        self.plant.SetFreeBodySpatialVelocity(self.body, V_WB, plant_context)
+        self.plant.SetFreeBodySpatialVelocity(plant_context, self.body, V_WB)
+
+    def position_indices(self, names) -> list[int]:
+        """Indices of the named joints' positions in the plant's q (and in its logged state)."""
+        return [self.joint(n).position_start() for n in names]
 
     def joint_positions(self, plant_context: Context, names) -> np.ndarray:
         """Positions of the named joints (rad or m)."""
-        q = self.plant.GetPositions(plant_context)
-        return np.array([q[self.joint(n).position_start()] for n in names])
+        return self.plant.GetPositions(plant_context)[self.position_indices(names)]
 
     def shoulder_and_elbow(self, plant_context: Context) -> np.ndarray:
         """[left shoulder θ5, left elbow θ6 − θ5, right shoulder, right elbow], rad."""

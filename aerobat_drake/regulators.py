@@ -15,7 +15,6 @@ stroke is clamped and counted: a per-step bookkeeping update counts each new com
 clamped channel (the clamp itself is applied directly in the dynamics, so there is no delay).
 """
 
-from __future__ import annotations
 
 import dataclasses
 

@@ -1,0 +1,83 @@
+"""The Scenario: one YAML document that defines a run, and its loader.
+
+Defaults are the paper's and the reference's values. `load_scenario` reports an unknown key, a wrong type
+or an out-of-range value by its full path (e.g. ``scenario.plant.time_step``).
+"""
+
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from pydrake.systems.analysis import SimulatorConfig
+
+from aerobat_drake.config import check_choice, check_length, check_positive, check_range, load_typed
+from aerobat_drake.generator import GeneratorConfig
+from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
+from aerobat_drake.plant import PlantConfig
+from aerobat_drake.regulators import RegulatorConfig
+
+
+@dataclasses.dataclass
+class InitialCondition:
+    """The body's state at t = 0 (the wings start assembled at the generator's initial crank angle)."""
+
+    position: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """p_WB, m."""
+    roll_pitch_yaw: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Body attitude as Drake RollPitchYaw of R_WB, rad (positive pitch = nose down: see README)."""
+    velocity: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """v_WB of the body origin, expressed in W, m/s."""
+    angular_velocity: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """ω_WB expressed in W, rad/s."""
+    regulator_lengths: list[float] = dataclasses.field(default_factory=lambda: list(np.tile(NOMINAL_REGULATOR_LENGTHS, 2)))
+    """[left L3b, L5a, L5b, right L3b, L5a, L5b] at t = 0, m."""
+
+    def validate(self, path: str) -> None:
+        for name in ("position", "roll_pitch_yaw", "velocity", "angular_velocity"):
+            check_length(f"{path}.{name}", getattr(self, name), 3)
+        check_length(f"{path}.regulator_lengths", self.regulator_lengths, 6)
+        for k, angle in enumerate(self.roll_pitch_yaw):
+            check_range(f"{path}.roll_pitch_yaw[{k}]", angle, -math.pi, math.pi)
+
+
+@dataclasses.dataclass
+class Scenario:
+    """One run of the Aerobat."""
+
+    duration: float = 1.0
+    """Simulated time, s."""
+    plant: PlantConfig = dataclasses.field(default_factory=PlantConfig)
+    generator: GeneratorConfig = dataclasses.field(default_factory=GeneratorConfig)
+    regulators: RegulatorConfig = dataclasses.field(default_factory=RegulatorConfig)
+    initial: InitialCondition = dataclasses.field(default_factory=InitialCondition)
+    regulator_commands: list[float] = dataclasses.field(default_factory=lambda: list(np.tile(NOMINAL_REGULATOR_LENGTHS, 2)))
+    """Held regulator commands when the scenario has no controller, m."""
+    log_period: float = 1e-3
+    """Sampling period of the logs, s."""
+    simulator: SimulatorConfig = dataclasses.field(default_factory=lambda: SimulatorConfig(
+        integration_scheme="runge_kutta3", max_step_size=1e-4, use_error_control=False))
+    """Integrator of the continuous states (regulators, aerodynamics): Drake has no classical RK4, so the
+    paper's 1e-4 s fourth-order Runge–Kutta becomes fixed-step RK3 at the same step. The plant itself is
+    discrete and steps at plant.time_step."""
+
+    def validate(self, path: str) -> None:
+        check_positive(f"{path}.duration", self.duration)
+        check_length(f"{path}.regulator_commands", self.regulator_commands, 6)
+        check_positive(f"{path}.log_period", self.log_period)
+        check_choice(f"{path}.simulator.integration_scheme", self.simulator.integration_scheme,
+                     ("runge_kutta2", "runge_kutta3", "runge_kutta5", "explicit_euler", "semi_explicit_euler",
+                      "implicit_euler", "radau3", "bogacki_shampine3", "velocity_implicit_euler"))
+        check_positive(f"{path}.simulator.max_step_size", self.simulator.max_step_size)
+        lower, upper = self.regulators.stroke_limits()
+        for k, length in enumerate(self.initial.regulator_lengths):
+            check_range(f"{path}.initial.regulator_lengths[{k}]", length, lower[k], upper[k])
+
+
+def load_scenario(filename: str | Path | None = None, data: str | None = None) -> Scenario:
+    """Loads a Scenario from a YAML file or string; with neither, the defaults."""
+    if filename is None and data is None:
+        return Scenario()
+    return load_typed(Scenario, filename=filename, data=data)
