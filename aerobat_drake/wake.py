@@ -47,8 +47,7 @@ near the wing tips (:func:`frontal_plane`). Rings of the wake farther from the g
 off as (r_c/d)⁴ or faster, and rings are dropped whole so the rest stays closed.
 """
 
-from __future__ import annotations
-
+# No `from __future__ import annotations`: Drake's yaml_load_typed reads WakeConfig's field types at run time.
 import dataclasses
 import math
 
@@ -164,15 +163,20 @@ class WakeHistory:
 
     @classmethod
     def from_log(cls, sample_times, gamma_data, bound_data, air_velocity_W=(0.0, 0.0, 0.0), strips_per_wing=8,
-                 p_WB_data=None) -> "WakeHistory":
+                 p_WB_data=None, bound_vortex_sense=None) -> "WakeHistory":
         """From `VectorLog` arrays (one row per vector element, one column per sample): ``gamma_data``
         (N, K), ``bound_data`` (6N, K) with each column ordered (strip, end 0/1, xyz), ``p_WB_data``
-        (3, K) or None; ``air_velocity_W`` (3,) or (3, K)."""
+        (3, K) or None; ``air_velocity_W`` (3,) or (3, K). ``bound_vortex_sense`` (N,) is +1 where the
+        logged Γ > 0 circulates about end 0 → end 1 and −1 where about end 1 → end 0 (the aerodynamics'
+        ``IndicialAero.bound_vortex_sense``); None means +1 everywhere."""
         bound_data = np.asarray(bound_data, dtype=float)
         air = np.asarray(air_velocity_W, dtype=float)
+        gamma = np.asarray(gamma_data, dtype=float).T
+        if bound_vortex_sense is not None:
+            gamma = gamma * _as_array("bound_vortex_sense", bound_vortex_sense, (gamma.shape[1],))
         return cls(
             t=sample_times,
-            gamma=np.asarray(gamma_data, dtype=float).T,
+            gamma=gamma,
             bound_W=bound_data.T.reshape(bound_data.shape[1], -1, 2, 3),
             air_velocity_W=air if air.shape == (3,) else air.T,
             strips_per_wing=strips_per_wing,
