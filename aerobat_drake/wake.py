@@ -327,8 +327,7 @@ def build_lattice(history: WakeHistory, k: int, config: WakeConfig | None = None
 
 
 def _core(q: np.ndarray, core_radius: float, model: str) -> tuple[np.ndarray, np.ndarray]:
-    """G = K(q)/q and K'(q) of the core factor K at squared distance q from the segment's line (q is
-    overwritten)."""
+    """G = K(q)/q and K'(q) of the core factor K at squared distance q from the segment's line."""
     rc2 = core_radius * core_radius
     if model == "vatistas2":
         g = q * q
@@ -409,7 +408,7 @@ def _biot_savart(points, start, end, strength, core_radius, core_model, chunk_pa
             d1 -= l2[sl]
             d1 *= n2
             s -= d1
-            g, k_prime = _core(q.copy(), core_radius, core_model)
+            g, k_prime = _core(q, core_radius, core_model)
             if velocity:                                  # u = Σ Γ/(4π)·G·S/|r0|²·(r0 × r1)
                 g *= s
                 out[p0:p0 + pt_block] += np.cross(g @ r0_k[sl], p[:, :3]) - g @ r0_x_a_k[sl]
