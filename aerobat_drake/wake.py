@@ -135,7 +135,7 @@ class WakeHistory:
     t: np.ndarray
     """(K,) sample times, s, strictly increasing."""
     gamma: np.ndarray
-    """(K, N) circulation of each strip, m², right-handed about its bound segment (end 0 → end 1)."""
+    """(K, N) circulation of each strip, m²/s, right-handed about its bound segment (end 0 → end 1)."""
     bound_W: np.ndarray
     """(K, N, 2, 3) end points 0 and 1 of each strip's bound vortex in W, m."""
     air_velocity_W: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
