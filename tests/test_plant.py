@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from aerobat_drake.analysis import max_loop_closure_gap
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES, solve_armwing
 from aerobat_drake.plant import PlantConfig
@@ -37,14 +38,7 @@ def nominal_flapping():
 
 def test_loop_closure_gaps_stay_below_1e_5_m(nominal_flapping):
     handles, log = nominal_flapping
-    plant = handles.aerobat.plant
-    context = plant.CreateDefaultContext()
-    n_q = plant.num_positions()
-    worst = 0.0
-    for x in log.data().T:
-        plant.SetPositions(context, x[:n_q])
-        worst = max(worst, handles.aerobat.loop_closure_gaps(context).max())
-    assert worst < 1e-5
+    assert max_loop_closure_gap(handles, log.data()) < 1e-5
 
 
 def test_nominal_shoulder_and_elbow_ranges_match_the_reference(nominal_flapping):

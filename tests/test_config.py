@@ -1,0 +1,57 @@
+"""Configuration: the scenario files load, and each kind of bad input fails at load time naming the field."""
+
+from pathlib import Path
+
+import pytest
+
+from aerobat_drake.config import ConfigError
+from aerobat_drake.scenario import Scenario, load_scenario
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.name)
+def test_shipped_scenarios_load(path):
+    assert isinstance(load_scenario(path), Scenario)
+
+
+def test_defaults_are_the_papers_values():
+    scenario = load_scenario(data="{}")
+    assert scenario.generator.frequency == 10.0
+    assert scenario.plant.time_step == 1e-4
+    assert scenario.regulators.natural_frequency == 100.0
+    assert scenario.regulators.damping_ratio == 1.0
+    assert scenario.plant.model.total_mass == pytest.approx(23.672e-3)
+
+
+@pytest.mark.parametrize("yaml_text, field", [
+    ("plnt: {}", r"scenario\.plnt is not a known field"),
+    ("plant: {time_stepp: 1.0e-4}", r"scenario\.plant\.time_stepp is not a known field"),
+    ("plant: {time_step: fast}", r"scenario\.plant\.time_step = 'fast' .* must be a number"),
+    ("generator: {frequency: [10]}", r"scenario\.generator\.frequency .* must be a number"),
+    ("plant: {free_floating: 3}", r"scenario\.plant\.free_floating .* true or false"),
+    ("plant: {model: {body_mass: 0.0}}", r"scenario\.plant\.model\.body_mass = 0\.0 .* > 0"),
+    ("plant: {model: {radius_mass: -1.0e-3}}", r"scenario\.plant\.model\.radius_mass .* > 0"),
+    ("generator: {frequency: 0.0}", r"scenario\.generator\.frequency = 0\.0 .* > 0"),
+    ("generator: {frequency: -10.0}", r"scenario\.generator\.frequency"),
+    ("regulators: {l3b_stroke: [0.02, 0.006]}", r"scenario\.regulators\.l3b_stroke .* min < max"),
+    ("regulators: {l5a_stroke: [0.005, 0.012]}", r"scenario\.regulators\.l5a_stroke .* inside"),
+    ("plant: {time_step: 0.0}", r"scenario\.plant\.time_step = 0\.0 .* > 0"),
+    ("plant: {time_step: -1.0e-4}", r"scenario\.plant\.time_step"),
+    ("duration: 0", r"scenario\.duration"),
+    ("initial: {regulator_lengths: [0.0067, 0.011, 0.010]}", r"scenario\.initial\.regulator_lengths .* 6"),
+    ("initial: {regulator_lengths: [0.03, 0.01118, 0.01, 0.00671, 0.01118, 0.01]}",
+     r"scenario\.initial\.regulator_lengths\[0\]"),
+    ("simulator: {max_step: 1.0e-4}", r"scenario\.simulator\.max_step is not a known field"),
+    ("simulator: {integration_scheme: rk4}", r"scenario\.simulator\.integration_scheme = 'rk4'"),
+])
+def test_bad_configuration_names_the_field(yaml_text, field):
+    with pytest.raises(ConfigError, match=field):
+        load_scenario(data=yaml_text)
+
+
+def test_bad_file_names_the_file(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("generator: {frequency: 0.0}\n")
+    with pytest.raises(ConfigError, match="bad.yaml"):
+        load_scenario(path)

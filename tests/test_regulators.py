@@ -1,0 +1,119 @@
+"""The regulator servos: second-order response, stroke clamping with a count, the rate limit, and the plant's
+prismatic joints following them."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
+from aerobat_drake.diagram import build_diagram, simulate
+from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
+from aerobat_drake.plant import PlantConfig
+from aerobat_drake.regulators import RegulatorActuators, RegulatorConfig
+from aerobat_drake.scenario import Scenario
+
+NOMINAL = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
+
+
+def critically_damped_step(t, start, target, wn):
+    """L(t) of L̈ = ωn²(target − L) − 2ωn L̇ from rest at `start`."""
+    return target - (target - start) * (1 + wn * t) * np.exp(-wn * t)
+
+
+def run_regulators(command, duration=0.1, config=RegulatorConfig()):
+    builder = DiagramBuilder()
+    regulators = builder.AddSystem(RegulatorActuators(config))
+    source = builder.AddSystem(ConstantVectorSource(np.asarray(command, dtype=float)))
+    builder.Connect(source.get_output_port(), regulators.get_commanded_lengths_input_port())
+    logger = LogVectorOutput(regulators.get_state_output_port(), builder, 1e-3)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    simulator.get_mutable_integrator().set_maximum_step_size(1e-4)
+    context = simulator.get_mutable_context()
+    regulators.set_state(regulators.GetMyMutableContextFromRoot(context), NOMINAL)
+    simulator.AdvanceTo(duration)
+    log = logger.FindLog(context)
+    clamps = regulators.get_clamp_count_output_port().Eval(regulators.GetMyContextFromRoot(context))[0]
+    return log.sample_times(), log.data().T, clamps
+
+
+def test_step_follows_the_analytic_second_order_response():
+    command = NOMINAL + np.array([2e-3, -1e-3, 0.5e-3, -0.5e-3, 3e-3, 1e-3])
+    t, x, clamps = run_regulators(command)
+    expected = critically_damped_step(t[:, None], NOMINAL, command, 100.0)
+    np.testing.assert_allclose(x[:, :6], expected, atol=1e-9)
+    assert clamps == 0
+
+
+def test_paper_state_matrices_match_the_servo():
+    a, b = RegulatorConfig().state_matrices()
+    np.testing.assert_allclose(np.linalg.eigvals(a), [-100.0, -100.0], rtol=1e-6)
+    np.testing.assert_allclose(-np.linalg.solve(a, b).ravel(), [1.0, 0.0])  # unit DC gain in length
+
+
+def test_command_beyond_the_stroke_is_clamped_and_counted():
+    upper = REGULATOR_STROKES[1].maximum
+    command = NOMINAL.copy()
+    command[1] = upper + 5e-3   # left L5a, beyond its stroke
+    command[3] = 1e-3           # right L3b, below its stroke
+    t, x, clamps = run_regulators(command, duration=0.15)
+    assert x[-1, 1] == pytest.approx(upper, abs=1e-7)
+    assert x[-1, 3] == pytest.approx(REGULATOR_STROKES[0].minimum, abs=1e-7)
+    assert x[:, 1].max() <= upper + 1e-9
+    assert clamps == 2
+
+
+def test_rate_limit_caps_a_full_stroke_step():
+    config = RegulatorConfig()
+    command = NOMINAL.copy()
+    command[0] = REGULATOR_STROKES[0].maximum
+    t, x, _ = run_regulators(command, duration=0.2)
+    unlimited_peak = (command[0] - NOMINAL[0]) * config.natural_frequency / math.e
+    assert unlimited_peak > config.max_rate  # the limit binds for this step
+    assert x[:, 6].max() <= config.max_rate * 1.01  # exceeded by at most one integration step
+    assert x[-1, 0] == pytest.approx(command[0], abs=1e-6)
+
+
+def test_plant_prismatic_joint_follows_the_servo():
+    command = NOMINAL.copy()
+    command[1] += 2e-3  # left L5a
+    command[5] -= 1e-3  # right L5b
+    scenario = Scenario(duration=0.08, plant=PlantConfig(free_floating=False), regulator_commands=list(command))
+    handles = build_diagram(scenario)
+    result = simulate(handles)
+    log = handles.loggers["plant_state"].FindLog(result.simulator.get_context())
+    joints = log.data()[handles.aerobat.position_indices(["left_l5a", "right_l5b"])].T
+    t = log.sample_times()
+    wn = scenario.regulators.natural_frequency
+    expected = critically_damped_step(t[:, None], NOMINAL[[1, 5]], command[[1, 5]], wn)
+    # The joint lags the servo by one plant step and yields a few micrometres under the linkage loads.
+    np.testing.assert_allclose(joints, expected, atol=0.02 * 2e-3)
+
+
+def test_plant_joint_stops_at_the_stroke_limit():
+    command = NOMINAL.copy()
+    command[0] = 0.05  # left L3b, far beyond its stroke
+    scenario = Scenario(duration=0.15, plant=PlantConfig(free_floating=False), regulator_commands=list(command))
+    handles = build_diagram(scenario)
+    result = simulate(handles)
+    log = handles.loggers["plant_state"].FindLog(result.simulator.get_context())
+    l3b = log.data()[handles.aerobat.position_indices(["left_l3b"])[0]]
+    assert l3b.max() < REGULATOR_STROKES[0].maximum + 2e-5
+    assert l3b[-1] == pytest.approx(REGULATOR_STROKES[0].maximum, abs=2e-5)
+    context = handles.regulators.GetMyContextFromRoot(result.simulator.get_context())
+    assert handles.regulators.get_clamp_count_output_port().Eval(context)[0] == 1
+
+
+def test_state_lives_in_the_context():
+    regulators = RegulatorActuators()
+    context = regulators.CreateDefaultContext()
+    regulators.set_state(context, NOMINAL + 1e-3)
+    clone = context.Clone()
+    regulators.set_state(context, NOMINAL)
+    np.testing.assert_allclose(regulators.get_lengths_output_port().Eval(clone), NOMINAL + 1e-3)
+    with pytest.raises(ValueError, match="outside the strokes"):
+        regulators.set_state(context, NOMINAL + 0.05)
