@@ -83,3 +83,32 @@ def plot_vorticity_phase_maps(history: wake.WakeHistory, cycle_start: float, pat
     if path is not None:
         save_figure(figure, path)
     return figure
+
+
+def plot_wing_angles(times: np.ndarray, wing_angles: np.ndarray, regulator_lengths: np.ndarray | None = None,
+                     path: str | Path | None = None) -> Figure:
+    """Shoulder and elbow angles (and the regulator lengths, if given), left against right, vs time.
+
+    Args:
+        times: sample times, s.
+        wing_angles: (T, 4) [left shoulder, left elbow, right shoulder, right elbow], rad.
+        regulator_lengths: (T, 6) [left L3b, L5a, L5b, right L3b, L5a, L5b], m.
+    """
+    rows = 2 if regulator_lengths is None else 5
+    figure = _new_figure(9.0, 2.0 * rows)
+    axes = figure.subplots(rows, 1, sharex=True)
+    for k, name in enumerate(("shoulder", "elbow (relative to humerus)")):
+        axes[k].plot(times, np.degrees(wing_angles[:, k]), label="left")
+        axes[k].plot(times, np.degrees(wing_angles[:, 2 + k]), "--", label="right")
+        axes[k].set_ylabel(f"{name} [deg]")
+        axes[k].legend(loc="upper right")
+    if regulator_lengths is not None:
+        for k, name in enumerate(("L3b", "L5a", "L5b")):
+            axes[2 + k].plot(times, 1e3 * regulator_lengths[:, k], label="left")
+            axes[2 + k].plot(times, 1e3 * regulator_lengths[:, 3 + k], "--", label="right")
+            axes[2 + k].set_ylabel(f"{name} [mm]")
+            axes[2 + k].legend(loc="upper right")
+    axes[-1].set_xlabel("time [s]")
+    if path is not None:
+        save_figure(figure, path)
+    return figure
