@@ -5,7 +5,8 @@ Each regulator is a critically damped second-order servo (the reference's model)
     L̈ = ωn²·(Ω_clamped − L) − 2ζωn·L̇,
 
 with Ω the commanded length clamped to the regulator's stroke, and a rate limit |L̇| <= v_max: once the rate
-reaches the limit, the acceleration that would exceed it is cut to zero. The reference gives no rate limit;
+reaches the limit, the acceleration that would exceed it is cut to zero (so the rate overshoots the limit
+by at most one integration step of acceleration). The reference gives no rate limit;
 the default v_max = 0.3 m/s is our assumption, chosen so that only steps of more than about 8 mm (over half
 the L3b stroke) reach it at ωn = 100 rad/s. Because the servo neither overshoots (ζ >= 1) nor is ever
 commanded outside the stroke, the lengths stay inside their strokes.
