@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 
 import numpy as np
@@ -84,6 +85,11 @@ def set_initial_state(handles: AerobatDiagram, root_context) -> None:
         handles.aerobat.set_body_state(plant_context, X_WB, SpatialVelocity(initial.angular_velocity, initial.velocity))
 
 
+class SimulationDiverged(RuntimeError):
+    """The simulation produced a non-finite state or the plant's solver failed; the message names the time
+    and the system."""
+
+
 @dataclasses.dataclass
 class RunResult:
     """What a run produced."""
@@ -93,12 +99,72 @@ class RunResult:
     """Wall seconds spent in the simulation."""
 
 
-def simulate(handles: AerobatDiagram, duration: float | None = None) -> RunResult:
-    """Runs the diagram from its initial state for `duration` (default: the scenario's), s."""
+def _check_finite(diagram: Diagram, root_context, time_s: float) -> None:
+    for system in diagram.GetSystems():
+        context = system.GetMyContextFromRoot(root_context)
+        values = []
+        if context.num_continuous_states():
+            values.append(context.get_continuous_state_vector().CopyToVector())
+        for group in range(context.num_discrete_state_groups()):
+            values.append(context.get_discrete_state(group).get_value())
+        for value in values:
+            if not np.all(np.isfinite(value)):
+                raise SimulationDiverged(f"the state of system '{system.get_name()}' became non-finite by "
+                                         f"t = {time_s:.4f} s")
+
+
+class _Progress:
+    """A one-line progress bar on stderr: simulated time, realtime factor and ETA."""
+
+    def __init__(self, duration: float, enabled: bool):
+        self._duration, self._enabled, self._start = duration, enabled, time.perf_counter()
+
+    def update(self, t: float) -> None:
+        if not self._enabled:
+            return
+        elapsed = time.perf_counter() - self._start
+        fraction = min(1.0, t / self._duration)
+        eta = elapsed * (1 - fraction) / fraction if fraction > 0 else float("nan")
+        bar = "#" * int(30 * fraction)
+        sys.stderr.write(f"\r[{bar:<30}] t = {t:6.3f} / {self._duration:.3f} s  wall {elapsed:6.1f} s  "
+                         f"ETA {eta:6.1f} s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self._enabled:
+            sys.stderr.write("\n")
+
+
+def simulate(handles: AerobatDiagram, duration: float | None = None, progress: bool = False,
+             check_interval: float = 0.01) -> RunResult:
+    """Runs the diagram from its initial state for `duration` (default: the scenario's), s.
+
+    Every `check_interval` of simulated time it checks that every system's state is finite (and updates
+    the progress bar, if asked for).
+
+    Raises:
+        SimulationDiverged: naming the time and the system whose state became non-finite, or the time at
+            which the plant's discrete solver failed.
+    """
+    duration = handles.scenario.duration if duration is None else duration
     simulator = Simulator(handles.diagram)
     ApplySimulatorConfig(handles.scenario.simulator, simulator)
-    set_initial_state(handles, simulator.get_mutable_context())
+    context = simulator.get_mutable_context()
+    set_initial_state(handles, context)
     simulator.Initialize()
+    bar = _Progress(duration, progress)
     start = time.perf_counter()
-    simulator.AdvanceTo(handles.scenario.duration if duration is None else duration)
+    t = 0.0
+    try:
+        while t < duration:
+            t = min(duration, t + check_interval)
+            try:
+                simulator.AdvanceTo(t)
+            except RuntimeError as e:
+                _check_finite(handles.diagram, context, context.get_time())  # names the system, if it can
+                raise SimulationDiverged(f"the simulation failed near t = {context.get_time():.4f} s: {e}") from e
+            _check_finite(handles.diagram, context, context.get_time())
+            bar.update(t)
+    finally:
+        bar.close()
     return RunResult(simulator, time.perf_counter() - start)
