@@ -1,0 +1,766 @@
+"""Σ_Aero: indicial unsteady aerodynamics (Wagner function + Prandtl lifting line) as a LeafSystem.
+
+The wings are cut into spanwise strips (16 on the robot: per wing 2 on the humerus, 6 on the radius).
+`IndicialAero` reads the bodies' poses and spatial velocities, like Drake's `multibody::Wing` (from a
+MultibodyPlant, or from `PrescribedBodyMotion` for a wing without a plant), and returns one
+`ExternallyAppliedSpatialForce` per body that carries strips.
+
+Per strip i (chord c, width Δy, quarter-chord point Q, unit vectors e_c chordwise to the leading edge,
+e_s along the span, e_n the wing normal; all fixed in the strip's body):
+
+* air-relative velocity v = v_WQ − v_wind, its components u_c = v·e_c and u_n = v·e_n (the spanwise
+  component is dropped, strip theory); speed U = √(u_c² + u_n²); angle of attack α = atan2(−u_n, u_c) in
+  (−π, π] (α > 0: the air comes from the e_n side... i.e. from below on a level wing moving forward).
+* flow from the trailing edge (|α| > π/2) is treated as a reversed flat membrane: the force laws use
+  α_w = α − π·round(α/π) ∈ [−π/2, π/2] (the membrane is fore-aft symmetric in this model), so that
+  reversing the air-relative velocity reverses the whole force.
+* the high-α model (`AeroConfig.high_alpha_model`) gives the quasi-steady 2-D lift coefficient
+  c_qs(α_w); the circulatory model is driven by the equivalent angle α̂ = c_qs/a0:
+    "linear"      c_qs = a0·α_w                         (classical, unbounded: 2πα at α = 80° is 8.8)
+    "limited"     c_qs = clip(a0·α_w, ±cl_max)          (attached flow up to the stall angle cl_max/a0)
+    "flat_plate"  c_qs = cl_max·sin 2α_w                (flat plate; cl_max = a0/2 is C_N = 2π sin α)
+    "fitted"      c_qs = sign(α_w)·(k0 + k1 sin(k2|α_w| + k3))  (the group's fit to revolving-wing data,
+                  valid for 0..90°, extended to α < 0 by odd symmetry; it jumps by 2·0.027 at α = 0)
+* Wagner lag states x1, x2 (R. T. Jones' two exponentials, textbook form, reduced time s = 2Ut/c):
+      ẋ_k = (2 b_k / c)·(−U·x_k + A_k·(U·α̂ − w)),   α_e = φ0·(α̂ − w/U) + x1 + x2,   φ0 = 1 − A1 − A2,
+  so a step in α̂ at constant U gives α_e = α̂·φ(s) with φ(s) = 1 − A1 e^(−b1 s) − A2 e^(−b2 s).
+  With `unsteady = False` the amplitudes are zero (φ ≡ 1, quasi-steady) and the states stay at zero.
+* Prandtl lifting line couples the strips through the Fourier series of the circulation,
+  Γ(θ) = Σ_n G_n sin nθ over the whole span (n = 1..`fourier_terms`, odd and even terms, so asymmetric
+  loads are allowed), θ the strip's Glauert angle arccos(2y/b), with downwash
+  w(θ) = Σ_n n G_n sin nθ / (2b sin θ). Each strip requires Γ_i = ½ a0 c_i U_i α_e,i, i.e.
+      Σ_n [2 sin nθ_i / (a0 c_i) + φ0 n sin nθ_i / (2b sin θ_i)] G_n = U_i (φ0 α̂_i + x1_i + x2_i),
+  solved for G (exactly when `fourier_terms` equals the number of strips, else least squares).
+  **Choice: the lifting line is algebraic, solved at each evaluation, not carried in ξ.** It is an
+  instantaneous (steady, far-wake) relation with no dynamics of its own; all the flow's memory is in the
+  Wagner states, which it feeds with the downwash. Carrying G in ξ would need an invented time constant
+  (or a DAE) and a stiff ODE. Because the Glauert angles and chords are fixed, the solve is a constant
+  matrix (its pseudo-inverse is computed once at construction), so it costs one matrix–vector product.
+  The downwash is computed from the actual circulation Γ and reduces the strip's lift by a0·w/U
+  (the attached-flow slope) for every high-α model. With `lifting_line = False` each strip is 2-D.
+  Classical lifting line over-predicts the lift of wings with aspect ratio below about 4; the Aerobat's
+  wing has AR ≈ 3.6. It also assumes the fixed planform of the extended wing (the table's Glauert
+  angles, span 0.414 m) while the real wing folds on the upstroke [A].
+* force at Q: lift ρ·U·Γ·Δy perpendicular to v in the chord–normal plane, along
+  e_L = (−u_n e_c + u_c e_n)/U; drag ½ρU²·c·Δy·C_D(|α_w|) along −v, with the quasi-steady fit
+  C_D = d0 − d1 cos(d2|α| + d3) (fit in degrees, `drag_fit`). No induced drag from the tilt of the lift
+  by the downwash, no added mass. Both vanish at U = 0 without any division by U.
+
+In the paper's form (eq. 1), ξ̇ = A_ξ(t) ξ + B_ξ(t) y1, y2 = C_ξ(t) ξ + D_ξ(t) y1 holds exactly with
+y1 = α̂ (the strips' equivalent angles of attack) and y2 = the strips' lifts; the matrices depend on time
+through the strip speeds U(t) (`IndicialAero.state_space`). Drag and the force directions are a static
+map of the kinematics added to y2.
+
+Robot layout [A where the reference is silent]: strip k of a wing at spanwise position y_k rides on its
+bone at distance d = y − `humerus_root` (25 mm) from the shoulder P5 along the bone line P5→P6 (humerus)
+or d = y − `radius_root` (75 mm) from the elbow P6 along the radius's planar (1, 0); its quarter-chord
+point lies a chordwise distance `quarter_chord_aft` behind the wing plane (x = −x_qc); chord along body
+x, span e_s along the bone (outward), normal e_n the in-plane perpendicular (up on a level wing, on both
+wings). Frames as in plant.py: link frame L at the pivot, p_LQ = (x, s·a, b) for link-planar (a, b).
+
+Air density: default 1.225 kg/m³ (sea level); the Aerobat group's models used 1.0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import SimpleNamespace
+from typing import Callable, NamedTuple, Sequence
+
+import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.common.value import AbstractValue, Value
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.math import SpatialForce, SpatialVelocity
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce_, MultibodyPlant
+from pydrake.multibody.tree import BodyIndex
+from pydrake.systems.framework import DiagramBuilder, LeafSystem, ValueProducer
+
+from aerobat_drake.config import (ConfigError, check_choice, check_length, check_nonnegative, check_positive,
+                                  check_range, validate)
+from aerobat_drake.kinematics import (NOMINAL_REGULATOR_LENGTHS, REFERENCE_CRANK_ANGLE, ArmwingGeometry,
+                                      armwing_rates, sweep_crank_cycle)
+
+_MM = 1e-3
+_DEG = math.pi / 180.0
+
+HIGH_ALPHA_MODELS = ("linear", "limited", "flat_plate", "fitted")
+"""Choices of `AeroConfig.high_alpha_model`; see the module docstring."""
+
+SIDES = (("left", 1.0), ("right", -1.0))
+"""Wing sides and their mirror signs s."""
+
+
+@dataclasses.dataclass
+class StripConfig:
+    """The strips of the left wing (the right wing is its mirror image), metres; the reference's table."""
+
+    span: float = 0.414
+    """Tip-to-tip span b of the extended wing, m; sets the Glauert angles θ = arccos(2y/b)."""
+    spanwise_position: list[float] = dataclasses.field(default_factory=lambda: [
+        v * _MM for v in (37.5, 62.5, 86.0, 108.0, 130.0, 152.0, 174.0, 196.0)])
+    """Spanwise position y of each strip's centre from the body's centre line, m."""
+    chord: list[float] = dataclasses.field(default_factory=lambda: [
+        v * _MM for v in (166.2, 180.4, 192.6, 165.0, 137.3, 109.7, 69.4, 23.1)])
+    """Chord of each strip, m."""
+    quarter_chord_aft: list[float] = dataclasses.field(default_factory=lambda: [
+        v * _MM for v in (25.2, 28.2, 33.8, 51.6, 69.3, 87.1, 95.3, 99.1)])
+    """Chordwise position x_qc of each strip's quarter-chord point behind the wing plane, m."""
+    width: list[float] = dataclasses.field(default_factory=lambda: [
+        v * _MM for v in (25.0, 25.0, 22.0, 22.0, 22.0, 22.0, 22.0, 22.0)])
+    """Spanwise width Δy of each strip, m."""
+    bone: list[str] = dataclasses.field(default_factory=lambda: ["humerus"] * 2 + ["radius"] * 6)
+    """The bone ("humerus" or "radius") each strip rides on."""
+    humerus_root: float = 25.0 * _MM
+    """Spanwise position of the shoulder for the humerus strips: d = y − humerus_root along P5→P6, m [A]."""
+    radius_root: float = 75.0 * _MM
+    """Spanwise position of the elbow for the radius strips: d = y − radius_root along the radius, m [A]."""
+
+    def validate(self, path: str) -> None:
+        check_positive(f"{path}.span", self.span)
+        n = len(self.spanwise_position)
+        if n == 0:
+            raise ConfigError(f"{path}.spanwise_position is empty: a wing needs at least one strip")
+        for name in ("chord", "quarter_chord_aft", "width"):
+            check_length(f"{path}.{name}", getattr(self, name), n)
+        if len(self.bone) != n:
+            raise ConfigError(f"{path}.bone = {self.bone!r} is invalid: must name a bone for each of the {n} strips")
+        for i, (y, c, dy, bone) in enumerate(zip(self.spanwise_position, self.chord, self.width, self.bone)):
+            check_range(f"{path}.spanwise_position[{i}]", y, 0.0, 0.5 * self.span * (1 - 1e-9))
+            check_positive(f"{path}.chord[{i}]", c)
+            check_positive(f"{path}.width[{i}]", dy)
+            check_choice(f"{path}.bone[{i}]", bone, ("humerus", "radius"))
+            root = self.humerus_root if bone == "humerus" else self.radius_root
+            check_range(f"{path}.spanwise_position[{i}]", y, root, 0.5 * self.span)
+        for i, x in enumerate(self.quarter_chord_aft):
+            check_nonnegative(f"{path}.quarter_chord_aft[{i}]", x)
+        check_nonnegative(f"{path}.humerus_root", self.humerus_root)
+        check_nonnegative(f"{path}.radius_root", self.radius_root)
+
+
+@dataclasses.dataclass
+class AeroConfig:
+    """Σ_Aero: strip layout, Wagner and lifting-line settings, force laws and air density."""
+
+    strips: StripConfig = dataclasses.field(default_factory=StripConfig)
+    """The robot's strip table (used by `robot_strip_geometry`; a plain wing brings its own strips)."""
+    air_density: float = 1.225
+    """ρ, kg/m³ (sea level; the Aerobat group used 1.0)."""
+    lift_slope: float = 2.0 * math.pi
+    """Section lift slope a0, 1/rad."""
+    unsteady: bool = True
+    """Wagner lag on (True) or quasi-steady (False: φ ≡ 1)."""
+    wagner_amplitudes: list[float] = dataclasses.field(default_factory=lambda: [0.165, 0.335])
+    """A1, A2 of φ(s) = 1 − A1 e^(−b1 s) − A2 e^(−b2 s) (R. T. Jones)."""
+    wagner_rates: list[float] = dataclasses.field(default_factory=lambda: [0.0455, 0.3])
+    """b1, b2 (per unit reduced time s = 2Ut/c)."""
+    lifting_line: bool = True
+    """Couple the strips by Prandtl's lifting line (False: independent 2-D strips)."""
+    fourier_terms: int = 16
+    """Number of Fourier terms of Γ(θ) over the whole span; at most the number of strips."""
+    high_alpha_model: str = "flat_plate"
+    """One of HIGH_ALPHA_MODELS: "linear", "limited", "flat_plate", "fitted" (module docstring). Default
+    "flat_plate" [A]: it equals the linear model at small α and stays bounded (zero lift broadside);
+    scripts/flight_envelope.py compares the choices."""
+    cl_max: float = math.pi
+    """Amplitude of "flat_plate" and largest lift coefficient of "limited". Default a0/2 = π: the attached-
+    flow flat plate C_N = 2π sin α, C_L = C_N cos α = π sin 2α, slope 2π at small α; the lifting line at
+    AR ≈ 3.6 brings its 3-D peak to about 2, near the 1.8 of the group's revolving-wing fit [A]."""
+    lift_fit: list[float] = dataclasses.field(default_factory=lambda: [0.225, 1.58, 2.13, -7.2])
+    """(k0, k1, k2, k3_deg) of the fitted lift C_L = k0 + k1 sin(k2·α_deg + k3_deg), 0 ≤ α ≤ 90°."""
+    drag_fit: list[float] = dataclasses.field(default_factory=lambda: [1.92, 1.55, 2.04, -9.82])
+    """(d0, d1, d2, d3_deg) of the drag fit C_D = d0 − d1 cos(d2·α_deg + d3_deg); all zero: no drag."""
+
+    def validate(self, path: str) -> None:
+        check_positive(f"{path}.air_density", self.air_density)
+        check_positive(f"{path}.lift_slope", self.lift_slope)
+        check_length(f"{path}.wagner_amplitudes", self.wagner_amplitudes, 2)
+        check_length(f"{path}.wagner_rates", self.wagner_rates, 2)
+        for i, a in enumerate(self.wagner_amplitudes):
+            check_range(f"{path}.wagner_amplitudes[{i}]", a, 0.0, 1.0)
+        if sum(self.wagner_amplitudes) >= 1.0:
+            raise ConfigError(f"{path}.wagner_amplitudes = {self.wagner_amplitudes!r} is invalid: "
+                              "A1 + A2 must be < 1 (φ(0) = 1 − A1 − A2 > 0)")
+        for i, b in enumerate(self.wagner_rates):
+            check_positive(f"{path}.wagner_rates[{i}]", b)
+        if self.fourier_terms < 1:
+            raise ConfigError(f"{path}.fourier_terms = {self.fourier_terms!r} is invalid: must be >= 1")
+        check_choice(f"{path}.high_alpha_model", self.high_alpha_model, HIGH_ALPHA_MODELS)
+        check_positive(f"{path}.cl_max", self.cl_max)
+        check_length(f"{path}.lift_fit", self.lift_fit, 4)
+        check_length(f"{path}.drag_fit", self.drag_fit, 4)
+        if not self.drag_fit[0] >= abs(self.drag_fit[1]):
+            raise ConfigError(f"{path}.drag_fit = {self.drag_fit!r} is invalid: needs d0 >= |d1| so that "
+                              "C_D >= 0 at every angle")
+
+
+@dataclasses.dataclass(frozen=True)
+class StripGeometry:
+    """Strips resolved to the bodies that carry them (arrays over N strips; K distinct bodies).
+
+    Geometry in each strip's body frame L: p_LQ the quarter-chord point, e_c, e_s, e_n unit vectors
+    (chordwise to the leading edge, spanwise, normal). Glauert angles θ = arccos(2y/b) in (0, π).
+    """
+
+    names: tuple[str, ...]
+    body_indices: tuple[int, ...]
+    """The K body indices (of the plant's / the motion source's body lists) that carry strips."""
+    slot: np.ndarray
+    """(N,) index into body_indices of each strip's body."""
+    p_LQ: np.ndarray
+    """(N, 3) quarter-chord points in their bodies, m."""
+    e_c_L: np.ndarray
+    e_s_L: np.ndarray
+    e_n_L: np.ndarray
+    chord: np.ndarray
+    width: np.ndarray
+    glauert_angle: np.ndarray
+    span: float
+
+    @property
+    def count(self) -> int:
+        return len(self.names)
+
+    def __post_init__(self):
+        n = len(self.names)
+        for name in ("slot", "chord", "width", "glauert_angle"):
+            if getattr(self, name).shape != (n,):
+                raise ValueError(f"StripGeometry.{name} must have shape ({n},), got {getattr(self, name).shape}")
+        for name in ("p_LQ", "e_c_L", "e_s_L", "e_n_L"):
+            if getattr(self, name).shape != (n, 3):
+                raise ValueError(f"StripGeometry.{name} must have shape ({n}, 3), got {getattr(self, name).shape}")
+        if not (np.all(self.glauert_angle > 0) and np.all(self.glauert_angle < math.pi)):
+            raise ValueError("StripGeometry.glauert_angle must lie in (0, π): every strip inside the span")
+        if np.any(self.slot < 0) or np.any(self.slot >= len(self.body_indices)):
+            raise ValueError("StripGeometry.slot must index body_indices")
+
+
+def robot_strip_geometry(strips: StripConfig, body_index: dict[str, int],
+                         geometry: ArmwingGeometry = ArmwingGeometry()) -> StripGeometry:
+    """The robot's strips on the bodies f"{side}_humerus" and f"{side}_radius" (left wing first).
+
+    Args:
+        strips: the left wing's strip table (the right wing is its mirror).
+        body_index: body name → index in the body_poses list (e.g. the plant's BodyIndex values).
+        geometry: the armwing geometry (the humerus bone line P5→P6 is `geometry.elbow_offset`).
+    """
+    validate(strips, "aero.strips")
+    bone_line = np.asarray(geometry.elbow_offset) / np.linalg.norm(geometry.elbow_offset)  # planar (a, b) in H
+    names, slots, p, ec, es, en, chord, width, theta = [], [], [], [], [], [], [], [], []
+    bodies = []
+    for side, s in SIDES:
+        for bone in ("humerus", "radius"):
+            bodies.append(body_index[f"{side}_{bone}"])
+        for k, (y, c, x_qc, dy, bone) in enumerate(zip(strips.spanwise_position, strips.chord,
+                                                        strips.quarter_chord_aft, strips.width, strips.bone)):
+            if bone == "humerus":
+                a_hat, slot = bone_line, len(bodies) - 2
+                d = y - strips.humerus_root
+            else:
+                a_hat, slot = np.array([1.0, 0.0]), len(bodies) - 1
+                d = y - strips.radius_root
+            names.append(f"{side}_strip_{k + 1}")
+            slots.append(slot)
+            p.append([-x_qc, s * d * a_hat[0], d * a_hat[1]])
+            ec.append([1.0, 0.0, 0.0])
+            es.append([0.0, s * a_hat[0], a_hat[1]])
+            en.append([0.0, -s * a_hat[1], a_hat[0]])
+            chord.append(c)
+            width.append(dy)
+            glauert = math.acos(2.0 * y / strips.span)
+            theta.append(glauert if s > 0 else math.pi - glauert)
+    return StripGeometry(tuple(names), tuple(bodies), np.array(slots), np.array(p), np.array(ec), np.array(es),
+                         np.array(en), np.array(chord), np.array(width), np.array(theta), strips.span)
+
+
+def plain_wing_strip_geometry(chords, spanwise_positions, widths, span: float | None = None,
+                              quarter_chord_x=0.0, body_index: int = 0) -> StripGeometry:
+    """Strips of a flat wing rigid with one body A: chord along A's x (leading edge +x), span along A's y,
+    normal A's z; strip i's quarter-chord point at (quarter_chord_x, y_i, 0) in A.
+
+    Args:
+        chords, spanwise_positions, widths: per strip, m (y from the wing's centre line; either sign).
+        span: tip-to-tip span for the lifting line, m; default 2·max(|y| + width/2).
+        quarter_chord_x: chordwise offset(s) of the quarter-chord points in A, m.
+        body_index: index of A in the body_poses list.
+    """
+    c = np.atleast_1d(np.asarray(chords, dtype=float))
+    y = np.atleast_1d(np.asarray(spanwise_positions, dtype=float))
+    dy = np.atleast_1d(np.asarray(widths, dtype=float))
+    if not (c.shape == y.shape == dy.shape) or c.ndim != 1:
+        raise ValueError("chords, spanwise_positions and widths must be 1-D and of the same length")
+    if np.any(c <= 0) or np.any(dy <= 0):
+        raise ValueError("chords and widths must be > 0")
+    b = float(span) if span is not None else 2.0 * float(np.max(np.abs(y) + 0.5 * dy))
+    if np.any(np.abs(y) >= 0.5 * b):
+        raise ValueError(f"every strip centre must lie inside the span |y| < b/2 = {0.5 * b} m")
+    n = len(c)
+    p = np.zeros((n, 3))
+    p[:, 0] = quarter_chord_x
+    p[:, 1] = y
+    return StripGeometry(tuple(f"strip_{i + 1}" for i in range(n)), (int(body_index),), np.zeros(n, dtype=int), p,
+                         np.tile([1.0, 0.0, 0.0], (n, 1)), np.tile([0.0, 1.0, 0.0], (n, 1)),
+                         np.tile([0.0, 0.0, 1.0], (n, 1)), c, dy, np.arccos(2.0 * y / b), b)
+
+
+@dataclasses.dataclass(frozen=True)
+class MassModel:
+    """Mass distribution for the total moment about the centre of mass: the bodies' masses and CoMs.
+
+    The total force and moment are expressed in the frame of `base_body_index` (the robot's body B).
+    """
+
+    base_body_index: int
+    body_indices: tuple[int, ...]
+    masses: np.ndarray
+    """(M,) kg."""
+    p_BoBcm_B: np.ndarray
+    """(M, 3) each body's centre of mass in its own frame, m."""
+
+    @staticmethod
+    def from_plant(plant: MultibodyPlant, base_body_name: str = "body") -> "MassModel":
+        """All of the plant's bodies with mass (default masses and CoMs); base: the named body."""
+        indices, masses, coms = [], [], []
+        for i in range(1, plant.num_bodies()):
+            body = plant.get_body(BodyIndex(i))
+            mass = body.default_mass()
+            if math.isfinite(mass) and mass > 0:
+                indices.append(i)
+                masses.append(mass)
+                coms.append(np.asarray(body.default_com()).ravel())
+        return MassModel(int(plant.GetBodyByName(base_body_name).index()), tuple(indices), np.array(masses),
+                         np.array(coms).reshape(-1, 3))
+
+
+class AeroStateSpace(NamedTuple):
+    """The paper's Σ_Aero at one context: ξ̇ = A ξ + B y1, y2 = C ξ + D y1."""
+
+    A: np.ndarray
+    """(2N, 2N)."""
+    B: np.ndarray
+    """(2N, N)."""
+    C: np.ndarray
+    """(N, 2N)."""
+    D: np.ndarray
+    """(N, N)."""
+    y1: np.ndarray
+    """(N,) equivalent angles of attack α̂ = c_qs(α)/a0, rad."""
+    speed: np.ndarray
+    """(N,) strip speeds U that schedule the matrices, m/s."""
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (n, 3) arrays (cheaper than np.cross for small n)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                     a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
+class IndicialAero(LeafSystem):
+    """Σ_Aero (module docstring): strips with two Wagner lag states each (continuous state ξ, 2N) and an
+    algebraic lifting line; forces returned as one ExternallyAppliedSpatialForce per strip-carrying body.
+
+    Input ports:
+        body_poses: list of RigidTransform X_WL indexed by body index (MultibodyPlant's port).
+        body_spatial_velocities: list of SpatialVelocity V_WL (in W) indexed likewise.
+        wind_velocity_W: (3,) air velocity in W, m/s; optional (unconnected: still air).
+    Output ports:
+        spatial_forces: list of ExternallyAppliedSpatialForce (for get_applied_spatial_force_input_port).
+        strip_lift (N, N; along e_L), strip_drag (N, N), strip_circulation (N, m²/s),
+        strip_angle_of_attack (N, rad, α in (−π, π]),
+        total_force_B (3, N) and total_moment_B (3, N·m, about the centre of mass of `mass_model`),
+            both expressed in the base body's frame,
+        strip_bound_vortex_W (6N, m): per strip the points Q − ½Δy·e_s and Q + ½Δy·e_s in W. Γ > 0
+            circulates about e_c × e_n (right-hand rule), which is −s·e_s: from the second point to
+            the first on the left wing, first to second on the right (`bound_vortex_sense`).
+
+    Caching: "strip airflow" (u_c, u_n, U, α, α̂, drag; from the inputs) is all the derivatives need;
+    "strip geometry" (points and axes in W), "strip circulation" (Γ, downwash; airflow and ξ) and
+    "strip forces" are computed once per context and shared by the derivatives and every output.
+    """
+
+    def __init__(self, strips: StripGeometry, config: AeroConfig | None = None,
+                 mass_model: MassModel | None = None, name: str = "indicial_aero"):
+        super().__init__()
+        self.config = config if config is not None else AeroConfig()
+        validate(self.config, "aero")
+        n = strips.count
+        if self.config.lifting_line and self.config.fourier_terms > n:
+            raise ConfigError(f"aero.fourier_terms = {self.config.fourier_terms} is invalid: must be at most "
+                              f"the number of strips, {n}")
+        self.strips = strips
+        self.mass_model = mass_model if mass_model is not None else MassModel(
+            strips.body_indices[0], (strips.body_indices[0],), np.ones(1), np.zeros((1, 3)))
+        self.set_name(name)
+        cfg = self.config
+        self._n, self._k = n, len(strips.body_indices)
+        self._rho, self._a0 = cfg.air_density, cfg.lift_slope
+        amplitudes = np.array(cfg.wagner_amplitudes) if cfg.unsteady else np.zeros(2)
+        self._amp = amplitudes[:, None]
+        self._phi0 = 1.0 - float(np.sum(amplitudes))
+        self._rate = 2.0 * np.array(cfg.wagner_rates)[:, None] / strips.chord[None, :]
+        self._geometry_L = np.stack([strips.p_LQ, strips.e_c_L, strips.e_s_L, strips.e_n_L], axis=2)  # (N,3,4)
+        self._flow_matrix = self._make_flow_matrix()
+        self._summation = (strips.slot[None, :] == np.arange(self._k)[:, None]).astype(float)  # (K, N)
+        self._lift_factor = self._rho * strips.width
+        self._drag_factor = 0.5 * self._rho * strips.chord * strips.width
+        self._gamma_matrix, self._downwash_matrix = self._lifting_line_matrices()
+        self._stacked = np.vstack([self._gamma_matrix, self._downwash_matrix])
+        self._fit_l = (cfg.lift_fit[0], cfg.lift_fit[1], cfg.lift_fit[2], cfg.lift_fit[3] * _DEG)
+        self._fit_d = (cfg.drag_fit[0], cfg.drag_fit[1], cfg.drag_fit[2], cfg.drag_fit[3] * _DEG)
+        self._zero = np.zeros(3)
+
+        self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self._velocities = self.DeclareAbstractInputPort("body_spatial_velocities",
+                                                         AbstractValue.Make([SpatialVelocity()]))
+        self._wind = self.DeclareVectorInputPort("wind_velocity_W", 3)
+        self.DeclareContinuousState(2 * n)
+
+        def cache(description, calc, prerequisites):
+            return self.DeclareCacheEntry(description, ValueProducer(
+                allocate=Value[object](SimpleNamespace()).Clone, calc=calc), prerequisites)
+
+        self._airflow = cache("strip airflow", self._calc_airflow, {self.all_input_ports_ticket()})
+        self._geometry = cache("strip geometry", self._calc_geometry, {self._airflow.ticket()})
+        self._circulation = cache("strip circulation", self._calc_circulation,
+                                  {self._airflow.ticket(), self.xc_ticket()})
+        self._forces = cache("strip forces", self._calc_forces,
+                             {self._geometry.ticket(), self._circulation.ticket()})
+        airflow, circulation = {self._airflow.ticket()}, {self._circulation.ticket()}
+
+        def vector_output(name, size, cache_entry, field, prerequisites):
+            return self.DeclareVectorOutputPort(
+                name, size, lambda c, o: o.SetFromVector(getattr(cache_entry.Eval(c), field)), prerequisites)
+
+        self._spatial_forces = self.DeclareAbstractOutputPort(
+            "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce_[float]()]),
+            self._calc_spatial_forces, prerequisites_of_calc={self._forces.ticket()})
+        self._strip_outputs = {
+            "strip_lift": vector_output("strip_lift", n, self._circulation, "lift", circulation),
+            "strip_drag": vector_output("strip_drag", n, self._airflow, "drag", airflow),
+            "strip_circulation": vector_output("strip_circulation", n, self._circulation, "gamma", circulation),
+            "strip_angle_of_attack": vector_output("strip_angle_of_attack", n, self._airflow, "alpha", airflow),
+        }
+        totals = {self._forces.ticket(), self._poses.ticket()}
+        self._total_force = self.DeclareVectorOutputPort(
+            "total_force_B", 3, lambda c, o: o.SetFromVector(self._totals(c)[0]), totals)
+        self._total_moment = self.DeclareVectorOutputPort(
+            "total_moment_B", 3, lambda c, o: o.SetFromVector(self._totals(c)[1]), totals)
+        self._bound_vortex = self.DeclareVectorOutputPort(
+            "strip_bound_vortex_W", 6 * n, self._calc_bound_vortex, {self._geometry.ticket()})
+
+    # ----- ports
+    def get_body_poses_input_port(self):
+        return self._poses
+
+    def get_body_spatial_velocities_input_port(self):
+        return self._velocities
+
+    def get_wind_velocity_input_port(self):
+        return self._wind
+
+    def get_spatial_forces_output_port(self):
+        return self._spatial_forces
+
+    def get_strip_output_port(self, name: str):
+        """One of "strip_lift", "strip_drag", "strip_circulation", "strip_angle_of_attack"."""
+        return self._strip_outputs[name]
+
+    def get_total_force_output_port(self):
+        return self._total_force
+
+    def get_total_moment_output_port(self):
+        return self._total_moment
+
+    def get_bound_vortex_output_port(self):
+        return self._bound_vortex
+
+    @property
+    def bound_vortex_sense(self) -> np.ndarray:
+        """(N,) +1 where Γ > 0 circulates about the segment's first→second point, −1 where the reverse."""
+        e_s = self.strips.e_s_L
+        axis = np.cross(self.strips.e_c_L, self.strips.e_n_L)
+        return np.sign(np.sum(axis * e_s, axis=1))
+
+    # ----- model
+    def _make_flow_matrix(self) -> np.ndarray:
+        """Constant (2N, 6K) map from the bodies' [ω_WL, v_WLo − v_wind], expressed in L, to (u_c; u_n).
+
+        u = (v_o + ω × p_LQ)·e = ω·(p_LQ × e) + v_o·e, with e = e_c or e_n.
+        """
+        n, strips = self._n, self.strips
+        matrix = np.zeros((2 * n, 6 * self._k))
+        for row, axis in ((0, strips.e_c_L), (n, strips.e_n_L)):
+            columns = 6 * strips.slot[:, None] + np.arange(6)[None, :]
+            matrix[row + np.arange(n)[:, None], columns] = np.hstack([np.cross(strips.p_LQ, axis), axis])
+        return matrix
+
+    def _lifting_line_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Constant maps r ↦ Γ and r ↦ w, r_i = U_i (φ0 α̂_i + x1_i + x2_i) (module docstring)."""
+        strips, n = self.strips, self._n
+        if not self.config.lifting_line:
+            return np.diag(0.5 * self._a0 * strips.chord), np.zeros((n, n))
+        theta = strips.glauert_angle[:, None]
+        order = np.arange(1, self.config.fourier_terms + 1)[None, :]
+        sines = np.sin(order * theta)  # Γ_i = Σ G_n sin nθ_i
+        downwash = order * sines / (2.0 * strips.span * np.sin(theta))  # w_i = Σ n G_n sin nθ_i / (2b sin θ_i)
+        system = 2.0 * sines / (self._a0 * strips.chord[:, None]) + self._phi0 * downwash
+        solve = np.linalg.pinv(system)
+        return sines @ solve, downwash @ solve
+
+    def _quasi_steady_lift(self, alpha_w: np.ndarray) -> np.ndarray:
+        """c_qs(α_w) of the high-α model, α_w ∈ [−π/2, π/2]."""
+        model, a0 = self.config.high_alpha_model, self._a0
+        if model == "linear":
+            return a0 * alpha_w
+        if model == "limited":
+            return np.clip(a0 * alpha_w, -self.config.cl_max, self.config.cl_max)
+        if model == "flat_plate":
+            return self.config.cl_max * np.sin(2.0 * alpha_w)
+        k0, k1, k2, k3 = self._fit_l
+        return np.sign(alpha_w) * (k0 + k1 * np.sin(k2 * np.abs(alpha_w) + k3))
+
+    def _calc_airflow(self, context, value) -> None:
+        out = value.get_mutable_value()
+        poses = self._poses.Eval(context)
+        velocities = self._velocities.Eval(context)
+        try:
+            X = np.array([poses[i].GetAsMatrix34() for i in self.strips.body_indices])  # (K, 3, 4)
+            V = np.array([velocities[i].get_coeffs() for i in self.strips.body_indices])  # (K, 6)
+        except IndexError:
+            raise RuntimeError(f"{self.get_name()}: the body_poses / body_spatial_velocities lists have "
+                               f"{len(poses)} / {len(velocities)} entries; the strips need bodies "
+                               f"{self.strips.body_indices}") from None
+        if self._wind.HasValue(context):
+            V[:, 3:] -= self._wind.Eval(context)
+        u = self._flow_matrix @ (V.reshape(self._k, 2, 3) @ X[:, :, :3]).ravel()  # [ω, v − v_wind] in L
+        if not math.isfinite(float(u.sum()) + float(X.sum())):
+            self._raise_non_finite(context, X, u)
+        u_c, u_n = u[:self._n], u[self._n:]
+        speed = np.hypot(u_c, u_n)
+        alpha = np.arctan2(-u_n, u_c)
+        alpha_w = alpha - math.pi * np.round(alpha / math.pi)
+        d0, d1, d2, d3 = self._fit_d
+        out.X, out.u_c, out.u_n, out.speed, out.alpha = X, u_c, u_n, speed, alpha
+        out.alpha_hat = self._quasi_steady_lift(alpha_w) / self._a0
+        out.drag_factor = self._drag_factor * (d0 - d1 * np.cos(d2 * np.abs(alpha_w) + d3)) * speed
+        out.drag = out.drag_factor * speed
+
+    def _raise_non_finite(self, context, X, u) -> None:
+        bad_body = ~np.isfinite(X).all(axis=(1, 2))
+        bad = bad_body[self.strips.slot] | ~np.isfinite(u.reshape(2, self._n)).all(axis=0)
+        name = self.strips.names[int(np.flatnonzero(bad)[0])]
+        raise RuntimeError(f"{self.get_name()}: strip {name} has a non-finite body pose, body velocity or wind "
+                           f"at t = {context.get_time()} s")
+
+    def _calc_geometry(self, context, value) -> None:
+        out = value.get_mutable_value()
+        X = self._airflow.Eval(context).X
+        G_W = X[self.strips.slot, :, :3] @ self._geometry_L  # (N, 3, 4): p_LQ, e_c, e_s, e_n rotated to W
+        out.r_W, out.e_c_W, out.e_s_W, out.e_n_W = G_W[:, :, 0], G_W[:, :, 1], G_W[:, :, 2], G_W[:, :, 3]
+        out.p_WQ = X[self.strips.slot, :, 3] + out.r_W
+
+    def _calc_circulation(self, context, value) -> None:
+        out = value.get_mutable_value()
+        air = self._airflow.Eval(context)
+        x = context.get_continuous_state_vector().CopyToVector().reshape(2, self._n)
+        if not np.isfinite(x).all():
+            bad = int(np.flatnonzero(~np.isfinite(x).all(axis=0))[0])
+            raise RuntimeError(f"{self.get_name()}: the Wagner lag state of strip {self.strips.names[bad]} is "
+                               f"not finite ({x[:, bad]}) at t = {context.get_time()} s")
+        gw = self._stacked @ (air.speed * (self._phi0 * air.alpha_hat + x[0] + x[1]))
+        out.x, out.gamma, out.downwash = x, gw[:self._n], gw[self._n:]
+        out.lift = self._lift_factor * air.speed * out.gamma
+
+    def _calc_forces(self, context, value) -> None:
+        """Strip forces f = ρΔyΓ·(u_c e_n − u_n e_c) − ½ρcΔy C_D U·(u_c e_c + u_n e_n), summed per body."""
+        out = value.get_mutable_value()
+        air, geo = self._airflow.Eval(context), self._geometry.Eval(context)
+        lift = self._lift_factor * self._circulation.Eval(context).gamma
+        along_c = -lift * air.u_n - air.drag_factor * air.u_c
+        along_n = lift * air.u_c - air.drag_factor * air.u_n
+        out.f_W = geo.e_c_W * along_c[:, None] + geo.e_n_W * along_n[:, None]
+        out.force_W = self._summation @ out.f_W
+        out.torque_W = self._summation @ _cross(geo.r_W, out.f_W)
+
+    def DoCalcTimeDerivatives(self, context, derivatives) -> None:
+        air = self._airflow.Eval(context)
+        circ = self._circulation.Eval(context)
+        xdot = self._rate * (self._amp * (air.speed * air.alpha_hat - circ.downwash) - air.speed * circ.x)
+        derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
+
+    def _calc_spatial_forces(self, context, output) -> None:
+        forces_cache = self._forces.Eval(context)
+        forces = []
+        for k, body in enumerate(self.strips.body_indices):
+            force = ExternallyAppliedSpatialForce_[float]()
+            force.body_index = BodyIndex(body)
+            force.p_BoBq_B = self._zero
+            force.F_Bq_W = SpatialForce(forces_cache.torque_W[k], forces_cache.force_W[k])
+            forces.append(force)
+        output.set_value(forces)
+
+    def _totals(self, context) -> tuple[np.ndarray, np.ndarray]:
+        """(force, moment about the mass model's CoM), both in the base body's frame."""
+        f_W = self._forces.Eval(context).f_W
+        p_WQ = self._geometry.Eval(context).p_WQ
+        poses = self._poses.Eval(context)
+        m = self.mass_model
+        X = np.array([poses[i].GetAsMatrix34() for i in m.body_indices])
+        p_Wcm = m.masses @ (X[:, :, 3] + np.einsum("kij,kj->ki", X[:, :, :3], m.p_BoBcm_B)) / np.sum(m.masses)
+        R_WB = poses[m.base_body_index].rotation().matrix()
+        return R_WB.T @ np.sum(f_W, axis=0), R_WB.T @ np.sum(_cross(p_WQ - p_Wcm, f_W), axis=0)
+
+    def _calc_bound_vortex(self, context, output) -> None:
+        geo = self._geometry.Eval(context)
+        half = 0.5 * self.strips.width[:, None] * geo.e_s_W
+        output.SetFromVector(np.hstack([geo.p_WQ - half, geo.p_WQ + half]).ravel())
+
+    def state_space(self, context) -> AeroStateSpace:
+        """A_ξ, B_ξ, C_ξ, D_ξ of the paper's eq. (1) at `context` (module docstring; ξ = [x1; x2])."""
+        air = self._airflow.Eval(context)
+        n, speed = self._n, air.speed
+        K_w_U = self._downwash_matrix * speed[None, :]
+        A = np.zeros((2 * n, 2 * n))
+        B = np.zeros((2 * n, n))
+        for k in range(2):
+            rows = slice(k * n, (k + 1) * n)
+            rate, amp = self._rate[k][:, None], self._amp[k, 0]
+            for j in range(2):
+                block = -amp * K_w_U - (np.diag(speed) if j == k else 0.0)
+                A[rows, j * n:(j + 1) * n] = rate * block
+            B[rows] = rate * amp * (np.diag(speed) - self._phi0 * K_w_U)
+        lift_rows = (self._lift_factor * speed)[:, None] * self._gamma_matrix * speed[None, :]
+        return AeroStateSpace(A, B, np.hstack([lift_rows, lift_rows]), self._phi0 * lift_rows,
+                              air.alpha_hat.copy(), speed.copy())
+
+
+def add_indicial_aero(builder: DiagramBuilder, plant: MultibodyPlant, config: AeroConfig | None = None,
+                      strips: StripGeometry | None = None, connect_forces: bool = True,
+                      geometry: ArmwingGeometry = ArmwingGeometry()) -> IndicialAero:
+    """Adds `IndicialAero` for a finalized plant and connects it the way Drake's Wing::AddToBuilder does.
+
+    Args:
+        strips: default: the robot's strips (`config.strips`) on the plant's bodies f"{side}_humerus" and
+            f"{side}_radius"; or any StripGeometry whose body indices are the plant's.
+        connect_forces: also connect `spatial_forces` to the plant's applied-spatial-force input (False if
+            other force sources must be multiplexed in first).
+    The total moment is about the centre of mass of all the plant's bodies, in the body "body" (or in the
+    strips' first body if the plant has no "body").
+    """
+    if not plant.is_finalized():
+        raise RuntimeError("add_indicial_aero needs a finalized MultibodyPlant")
+    config = config if config is not None else AeroConfig()
+    if strips is None:
+        names = [f"{side}_{bone}" for side, _ in SIDES for bone in ("humerus", "radius")]
+        strips = robot_strip_geometry(config.strips, {n: int(plant.GetBodyByName(n).index()) for n in names}, geometry)
+    base = "body" if plant.HasBodyNamed("body") else plant.get_body(BodyIndex(strips.body_indices[0])).name()
+    aero = builder.AddSystem(IndicialAero(strips, config, MassModel.from_plant(plant, base)))
+    builder.Connect(plant.get_body_poses_output_port(), aero.get_body_poses_input_port())
+    builder.Connect(plant.get_body_spatial_velocities_output_port(), aero.get_body_spatial_velocities_input_port())
+    if connect_forces:
+        builder.Connect(aero.get_spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
+    return aero
+
+
+class PrescribedBodyMotion(LeafSystem):
+    """Body poses and spatial velocities in W from a function of time, in the format of MultibodyPlant's
+    body_poses / body_spatial_velocities output ports: drives `IndicialAero` without a plant.
+
+    `motion(t)` returns (list of RigidTransform X_WL, list of SpatialVelocity V_WL), indexed by body.
+    """
+
+    def __init__(self, motion: Callable[[float], tuple[Sequence[RigidTransform], Sequence[SpatialVelocity]]]):
+        super().__init__()
+        self._motion = motion
+        self._cache = self.DeclareCacheEntry(
+            "prescribed motion", ValueProducer(allocate=Value[object](None).Clone,
+                                               calc=lambda c, v: v.set_value(tuple(motion(c.get_time())))),
+            {self.time_ticket()})
+        self.DeclareAbstractOutputPort("body_poses", lambda: AbstractValue.Make([RigidTransform()]),
+                                       lambda c, o: o.set_value(list(self._cache.Eval(c)[0])),
+                                       {self._cache.ticket()})
+        self.DeclareAbstractOutputPort("body_spatial_velocities", lambda: AbstractValue.Make([SpatialVelocity()]),
+                                       lambda c, o: o.set_value(list(self._cache.Eval(c)[1])),
+                                       {self._cache.ticket()})
+
+
+def steady_translation(X_WA: RigidTransform, v_WA) -> Callable[[float], tuple[list, list]]:
+    """A `PrescribedBodyMotion` function: one body (index 0) in pure translation at constant v_WA (m/s, W)."""
+    v_WA = np.asarray(v_WA, dtype=float)
+    rotation, p0 = X_WA.rotation(), np.asarray(X_WA.translation())
+    velocity = SpatialVelocity(np.zeros(3), v_WA)
+    return lambda t: ([RigidTransform(rotation, p0 + v_WA * t)], [velocity])
+
+
+ROBOT_BODY_INDEX = {"body": 1, "left_humerus": 2, "left_radius": 3, "right_humerus": 4, "right_radius": 5}
+"""Body indices of the pose lists made by `PrescribedFlapping` (index 0 is the world, as in a plant)."""
+
+
+class PrescribedFlapping:
+    """The robot's wing bodies in a prescribed gait, for `PrescribedBodyMotion` (no plant needed).
+
+    The crank turns at `frequency` from θ1 = −90° at t = 0, both wings with their regulator lengths held;
+    the shoulder θ5 and elbow θ6 (absolute) and their rates come from kinematics.py, tabulated at
+    `samples` crank angles per turn and interpolated linearly (exact at the sample times
+    `sample_times`). The body moves at the constant spatial velocity V_WB (in W) from the pose X_WB0.
+    Frames as in plant.py: humerus frame H at P5 with R_BH = RotX(s·θ5), radius frame R at P6 with
+    R_BR = RotX(s·θ6), both wing planes at body x = wing_plane_x. Masses and CoMs are the reference's.
+    """
+
+    def __init__(self, X_WB0: RigidTransform = RigidTransform(), V_WB: SpatialVelocity | None = None,
+                 frequency: float = 10.0, left_lengths=None, right_lengths=None, samples: int = 720,
+                 wing_plane_x: float = -0.042, geometry: ArmwingGeometry = ArmwingGeometry()):
+        check_positive("frequency", frequency)
+        self.period = 1.0 / frequency
+        self.sample_times = self.period * np.arange(samples) / samples
+        crank_rate = 2.0 * math.pi * frequency
+        self._tables = []
+        for lengths in (left_lengths, right_lengths):
+            lengths = NOMINAL_REGULATOR_LENGTHS if lengths is None else np.asarray(lengths, dtype=float)
+            poses = sweep_crank_cycle(lengths, samples=samples, start=REFERENCE_CRANK_ANGLE, geometry=geometry)
+            rates = np.array([armwing_rates(p, crank_rate, geometry=geometry)[2:4] for p in poses])
+            angles = np.array([[p.humerus, p.radius] for p in poses])
+            self._tables.append(np.hstack([angles, rates]))  # (samples, 4): θ5, θ6, θ̇5, θ̇6
+        self._geometry = geometry
+        self._x_w = wing_plane_x
+        self.X_WB0 = X_WB0
+        self.V_WB = V_WB if V_WB is not None else SpatialVelocity(np.zeros(3), np.zeros(3))
+        self.mass_model = MassModel(
+            ROBOT_BODY_INDEX["body"], tuple(ROBOT_BODY_INDEX.values()),
+            np.array([12.84e-3, 1.705e-3, 3.711e-3, 1.705e-3, 3.711e-3]),
+            np.array([[0.0, 0.0, 0.0]] + [[0.0, s * a, b] for _, s in SIDES
+                                           for a, b in ((23.447 * _MM, 5.796 * _MM), (45.0 * _MM, 0.0))]))
+
+    def wing_angles(self, t: float) -> np.ndarray:
+        """(2, 4): per side (left, right) θ5, θ6, θ̇5, θ̇6 at time t (rad, rad/s)."""
+        phase = (t % self.period) / self.period * len(self.sample_times)
+        i = int(phase) % len(self.sample_times)
+        f = phase - int(phase)
+        j = (i + 1) % len(self.sample_times)
+        return np.array([(1 - f) * table[i] + f * table[j] for table in self._tables])
+
+    def __call__(self, t: float) -> tuple[list, list]:
+        """Poses and spatial velocities (in W) of [world, body, left humerus, left radius, right ...]."""
+        g, x_w = self._geometry, self._x_w
+        w_WB, v_WBo = np.asarray(self.V_WB.rotational()), np.asarray(self.V_WB.translational())
+        R0 = self.X_WB0.rotation()
+        angle = np.linalg.norm(w_WB) * t
+        R_WB = (RotationMatrix(AngleAxis(angle, w_WB / np.linalg.norm(w_WB))) if angle > 0 else RotationMatrix()) @ R0
+        X_WB = RigidTransform(R_WB, np.asarray(self.X_WB0.translation()) + v_WBo * t)
+        poses, velocities = [RigidTransform(), X_WB], [SpatialVelocity(np.zeros(3), np.zeros(3)), self.V_WB]
+        R = R_WB.matrix()
+        p5, offset = np.asarray(g.p5), np.asarray(g.elbow_offset)
+        for (_, s), (t5, t6, d5, d6) in zip(SIDES, self.wing_angles(t)):
+            c5, s5 = math.cos(t5), math.sin(t5)
+            p6 = p5 + np.array([c5 * offset[0] - s5 * offset[1], s5 * offset[0] + c5 * offset[1]])
+            p6_dot = d5 * np.array([-s5 * offset[0] - c5 * offset[1], c5 * offset[0] - s5 * offset[1]])
+            for theta, rate, pivot, pivot_dot in ((t5, d5, p5, np.zeros(2)), (t6, d6, p6, p6_dot)):
+                p_BLo = np.array([x_w, s * pivot[0], pivot[1]])
+                r_W = R @ p_BLo
+                poses.append(RigidTransform(R_WB @ RotationMatrix.MakeXRotation(s * theta), X_WB.translation() + r_W))
+                velocities.append(SpatialVelocity(w_WB + R @ np.array([s * rate, 0.0, 0.0]),
+                                                  v_WBo + np.cross(w_WB, r_W)
+                                                  + R @ np.array([0.0, s * pivot_dot[0], pivot_dot[1]])))
+        return poses, velocities
