@@ -61,10 +61,10 @@ wings). Frames as in plant.py: link frame L at the pivot, p_LQ = (x, s·a, b) fo
 Air density: default 1.225 kg/m³ (sea level); the Aerobat group's models used 1.0.
 """
 
-from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from types import SimpleNamespace
 from typing import Callable, NamedTuple, Sequence
 
@@ -157,8 +157,9 @@ class AeroConfig:
     """b1, b2 (per unit reduced time s = 2Ut/c)."""
     lifting_line: bool = True
     """Couple the strips by Prandtl's lifting line (False: independent 2-D strips)."""
-    fourier_terms: int = 16
-    """Number of Fourier terms of Γ(θ) over the whole span; at most the number of strips."""
+    fourier_terms: typing.Optional[int] = None
+    """Number of Fourier terms of Γ(θ) over the whole span, at most the number of strips; None: one per
+    strip (16 on the robot), so that the lifting line is solved exactly at the strips (collocation)."""
     high_alpha_model: str = "flat_plate"
     """One of HIGH_ALPHA_MODELS: "linear", "limited", "flat_plate", "fitted" (module docstring). Default
     "flat_plate" [A]: it equals the linear model at small α and stays bounded (zero lift broadside);
@@ -184,7 +185,7 @@ class AeroConfig:
                               "A1 + A2 must be < 1 (φ(0) = 1 − A1 − A2 > 0)")
         for i, b in enumerate(self.wagner_rates):
             check_positive(f"{path}.wagner_rates[{i}]", b)
-        if self.fourier_terms < 1:
+        if self.fourier_terms is not None and self.fourier_terms < 1:
             raise ConfigError(f"{path}.fourier_terms = {self.fourier_terms!r} is invalid: must be >= 1")
         check_choice(f"{path}.high_alpha_model", self.high_alpha_model, HIGH_ALPHA_MODELS)
         check_positive(f"{path}.cl_max", self.cl_max)
@@ -386,7 +387,7 @@ class IndicialAero(LeafSystem):
         self.config = config if config is not None else AeroConfig()
         validate(self.config, "aero")
         n = strips.count
-        if self.config.lifting_line and self.config.fourier_terms > n:
+        if self.config.lifting_line and (self.config.fourier_terms or n) > n:
             raise ConfigError(f"aero.fourier_terms = {self.config.fourier_terms} is invalid: must be at most "
                               f"the number of strips, {n}")
         self.strips = strips
@@ -502,7 +503,7 @@ class IndicialAero(LeafSystem):
         if not self.config.lifting_line:
             return np.diag(0.5 * self._a0 * strips.chord), np.zeros((n, n))
         theta = strips.glauert_angle[:, None]
-        order = np.arange(1, self.config.fourier_terms + 1)[None, :]
+        order = np.arange(1, (self.config.fourier_terms or n) + 1)[None, :]
         sines = np.sin(order * theta)  # Γ_i = Σ G_n sin nθ_i
         downwash = order * sines / (2.0 * strips.span * np.sin(theta))  # w_i = Σ n G_n sin nθ_i / (2b sin θ_i)
         system = 2.0 * sines / (self._a0 * strips.chord[:, None]) + self._phi0 * downwash
@@ -536,7 +537,7 @@ class IndicialAero(LeafSystem):
             V[:, 3:] -= self._wind.Eval(context)
         u = self._flow_matrix @ (V.reshape(self._k, 2, 3) @ X[:, :, :3]).ravel()  # [ω, v − v_wind] in L
         if not math.isfinite(float(u.sum()) + float(X.sum())):
-            self._raise_non_finite(context, X, u)
+            self._raise_non_finite(context, X, V)
         u_c, u_n = u[:self._n], u[self._n:]
         speed = np.hypot(u_c, u_n)
         alpha = np.arctan2(-u_n, u_c)
@@ -547,10 +548,10 @@ class IndicialAero(LeafSystem):
         out.drag_factor = self._drag_factor * (d0 - d1 * np.cos(d2 * np.abs(alpha_w) + d3)) * speed
         out.drag = out.drag_factor * speed
 
-    def _raise_non_finite(self, context, X, u) -> None:
-        bad_body = ~np.isfinite(X).all(axis=(1, 2))
-        bad = bad_body[self.strips.slot] | ~np.isfinite(u.reshape(2, self._n)).all(axis=0)
-        name = self.strips.names[int(np.flatnonzero(bad)[0])]
+    def _raise_non_finite(self, context, X, V) -> None:
+        """Names the first strip whose body pose or velocity (less the wind) is not finite."""
+        bad_body = ~(np.isfinite(X).all(axis=(1, 2)) & np.isfinite(V).all(axis=1))
+        name = self.strips.names[int(np.flatnonzero(bad_body[self.strips.slot])[0])]
         raise RuntimeError(f"{self.get_name()}: strip {name} has a non-finite body pose, body velocity or wind "
                            f"at t = {context.get_time()} s")
 
