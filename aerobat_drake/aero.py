@@ -88,6 +88,8 @@ _DEG = math.pi / 180.0
 HIGH_ALPHA_MODELS = ("linear", "limited", "flat_plate", "fitted")
 """Choices of `AeroConfig.high_alpha_model`; see the module docstring."""
 
+_AppliedForce = ExternallyAppliedSpatialForce_[float]
+
 SIDES = (("left", 1.0), ("right", -1.0))
 """Wing sides and their mirror signs s."""
 
@@ -377,8 +379,9 @@ class IndicialAero(LeafSystem):
             the first on the left wing, first to second on the right (`bound_vortex_sense`).
 
     Caching: "strip airflow" (u_c, u_n, U, α, α̂, drag; from the inputs) is all the derivatives need;
-    "strip geometry" (points and axes in W), "strip circulation" (Γ, downwash; airflow and ξ) and
-    "strip forces" are computed once per context and shared by the derivatives and every output.
+    "strip circulation" (Γ, downwash; airflow and ξ), "body wrenches", "total force and moment" and
+    "strip geometry" (the vortex segments) are computed once per context and shared by the
+    derivatives and every output.
     """
 
     def __init__(self, strips: StripGeometry, config: AeroConfig | None = None,
@@ -401,7 +404,7 @@ class IndicialAero(LeafSystem):
         self._amp = amplitudes[:, None]
         self._phi0 = 1.0 - float(np.sum(amplitudes))
         self._rate = 2.0 * np.array(cfg.wagner_rates)[:, None] / strips.chord[None, :]
-        self._geometry_L = np.stack([strips.p_LQ, strips.e_c_L, strips.e_s_L, strips.e_n_L], axis=2)  # (N,3,4)
+        self._segment_L = np.stack([strips.p_LQ, strips.e_s_L], axis=2)  # (N, 3, 2)
         self._flow_matrix = self._make_flow_matrix()
         self._summation = (strips.slot[None, :] == np.arange(self._k)[:, None]).astype(float)  # (K, N)
         self._lift_factor = self._rho * strips.width
@@ -411,6 +414,7 @@ class IndicialAero(LeafSystem):
         self._fit_l = (cfg.lift_fit[0], cfg.lift_fit[1], cfg.lift_fit[2], cfg.lift_fit[3] * _DEG)
         self._fit_d = (cfg.drag_fit[0], cfg.drag_fit[1], cfg.drag_fit[2], cfg.drag_fit[3] * _DEG)
         self._zero = np.zeros(3)
+        self._body_index_objects = [BodyIndex(b) for b in strips.body_indices]
 
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._velocities = self.DeclareAbstractInputPort("body_spatial_velocities",
@@ -426,8 +430,9 @@ class IndicialAero(LeafSystem):
         self._geometry = cache("strip geometry", self._calc_geometry, {self._airflow.ticket()})
         self._circulation = cache("strip circulation", self._calc_circulation,
                                   {self._airflow.ticket(), self.xc_ticket()})
-        self._forces = cache("strip forces", self._calc_forces,
-                             {self._geometry.ticket(), self._circulation.ticket()})
+        self._forces = cache("body wrenches", self._calc_forces,
+                             {self._airflow.ticket(), self._circulation.ticket()})
+        self._totals = cache("total force and moment", self._calc_totals, {self._forces.ticket()})
         airflow, circulation = {self._airflow.ticket()}, {self._circulation.ticket()}
 
         def vector_output(name, size, cache_entry, field, prerequisites):
@@ -435,7 +440,7 @@ class IndicialAero(LeafSystem):
                 name, size, lambda c, o: o.SetFromVector(getattr(cache_entry.Eval(c), field)), prerequisites)
 
         self._spatial_forces = self.DeclareAbstractOutputPort(
-            "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce_[float]()]),
+            "spatial_forces", lambda: AbstractValue.Make([_AppliedForce()]),
             self._calc_spatial_forces, prerequisites_of_calc={self._forces.ticket()})
         self._strip_outputs = {
             "strip_lift": vector_output("strip_lift", n, self._circulation, "lift", circulation),
@@ -443,11 +448,9 @@ class IndicialAero(LeafSystem):
             "strip_circulation": vector_output("strip_circulation", n, self._circulation, "gamma", circulation),
             "strip_angle_of_attack": vector_output("strip_angle_of_attack", n, self._airflow, "alpha", airflow),
         }
-        totals = {self._forces.ticket(), self._poses.ticket()}
-        self._total_force = self.DeclareVectorOutputPort(
-            "total_force_B", 3, lambda c, o: o.SetFromVector(self._totals(c)[0]), totals)
-        self._total_moment = self.DeclareVectorOutputPort(
-            "total_moment_B", 3, lambda c, o: o.SetFromVector(self._totals(c)[1]), totals)
+        totals = {self._totals.ticket()}
+        self._total_force = vector_output("total_force_B", 3, self._totals, "force_B", totals)
+        self._total_moment = vector_output("total_moment_B", 3, self._totals, "moment_B", totals)
         self._bound_vortex = self.DeclareVectorOutputPort(
             "strip_bound_vortex_W", 6 * n, self._calc_bound_vortex, {self._geometry.ticket()})
 
@@ -556,11 +559,11 @@ class IndicialAero(LeafSystem):
                            f"at t = {context.get_time()} s")
 
     def _calc_geometry(self, context, value) -> None:
+        """Quarter-chord points p_WQ and span axes e_s in W (for the bound vortex segments)."""
         out = value.get_mutable_value()
         X = self._airflow.Eval(context).X
-        G_W = X[self.strips.slot, :, :3] @ self._geometry_L  # (N, 3, 4): p_LQ, e_c, e_s, e_n rotated to W
-        out.r_W, out.e_c_W, out.e_s_W, out.e_n_W = G_W[:, :, 0], G_W[:, :, 1], G_W[:, :, 2], G_W[:, :, 3]
-        out.p_WQ = X[self.strips.slot, :, 3] + out.r_W
+        G_W = X[self.strips.slot, :, :3] @ self._segment_L
+        out.p_WQ, out.e_s_W = X[self.strips.slot, :, 3] + G_W[:, :, 0], G_W[:, :, 1]
 
     def _calc_circulation(self, context, value) -> None:
         out = value.get_mutable_value()
@@ -575,15 +578,17 @@ class IndicialAero(LeafSystem):
         out.lift = self._lift_factor * air.speed * out.gamma
 
     def _calc_forces(self, context, value) -> None:
-        """Strip forces f = ρΔyΓ·(u_c e_n − u_n e_c) − ½ρcΔy C_D U·(u_c e_c + u_n e_n), summed per body."""
+        """Strip forces f = a_c e_c + a_n e_n, a_c = −ρΔyΓ u_n − ½ρcΔy C_D U u_c, a_n = ρΔyΓ u_c − ½ρcΔy C_D U u_n,
+        summed into one wrench per body about its origin: [τ; f]_L = (flow matrix)ᵀ [a_c; a_n] (the
+        strips' velocity map transposed), then rotated to W."""
         out = value.get_mutable_value()
-        air, geo = self._airflow.Eval(context), self._geometry.Eval(context)
+        air = self._airflow.Eval(context)
         lift = self._lift_factor * self._circulation.Eval(context).gamma
-        along_c = -lift * air.u_n - air.drag_factor * air.u_c
-        along_n = lift * air.u_c - air.drag_factor * air.u_n
-        out.f_W = geo.e_c_W * along_c[:, None] + geo.e_n_W * along_n[:, None]
-        out.force_W = self._summation @ out.f_W
-        out.torque_W = self._summation @ _cross(geo.r_W, out.f_W)
+        components = np.concatenate([-lift * air.u_n - air.drag_factor * air.u_c,
+                                     lift * air.u_c - air.drag_factor * air.u_n])
+        wrench_L = (components @ self._flow_matrix).reshape(self._k, 2, 3)
+        wrench_W = wrench_L @ np.swapaxes(air.X[:, :, :3], 1, 2)  # rows: τ_W, f_W about each body origin
+        out.torque_W, out.force_W = wrench_W[:, 0], wrench_W[:, 1]
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
         air = self._airflow.Eval(context)
@@ -594,24 +599,25 @@ class IndicialAero(LeafSystem):
     def _calc_spatial_forces(self, context, output) -> None:
         forces_cache = self._forces.Eval(context)
         forces = []
-        for k, body in enumerate(self.strips.body_indices):
-            force = ExternallyAppliedSpatialForce_[float]()
-            force.body_index = BodyIndex(body)
+        for k, body in enumerate(self._body_index_objects):
+            force = _AppliedForce()
+            force.body_index = body
             force.p_BoBq_B = self._zero
             force.F_Bq_W = SpatialForce(forces_cache.torque_W[k], forces_cache.force_W[k])
             forces.append(force)
         output.set_value(forces)
 
-    def _totals(self, context) -> tuple[np.ndarray, np.ndarray]:
-        """(force, moment about the mass model's CoM), both in the base body's frame."""
-        f_W = self._forces.Eval(context).f_W
-        p_WQ = self._geometry.Eval(context).p_WQ
+    def _calc_totals(self, context, value) -> None:
+        """Total force and moment about the mass model's CoM, both in the base body's frame."""
+        out = value.get_mutable_value()
+        wrenches, X_bodies = self._forces.Eval(context), self._airflow.Eval(context).X
         poses = self._poses.Eval(context)
         m = self.mass_model
         X = np.array([poses[i].GetAsMatrix34() for i in m.body_indices])
         p_Wcm = m.masses @ (X[:, :, 3] + np.einsum("kij,kj->ki", X[:, :, :3], m.p_BoBcm_B)) / np.sum(m.masses)
         R_WB = poses[m.base_body_index].rotation().matrix()
-        return R_WB.T @ np.sum(f_W, axis=0), R_WB.T @ np.sum(_cross(p_WQ - p_Wcm, f_W), axis=0)
+        moment_W = np.sum(wrenches.torque_W + _cross(X_bodies[:, :, 3] - p_Wcm, wrenches.force_W), axis=0)
+        out.force_B, out.moment_B = R_WB.T @ np.sum(wrenches.force_W, axis=0), R_WB.T @ moment_W
 
     def _calc_bound_vortex(self, context, output) -> None:
         geo = self._geometry.Eval(context)
