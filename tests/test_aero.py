@@ -350,3 +350,85 @@ def test_prescribed_motion_source_drives_the_system():
     assert c_l == pytest.approx(math.pi * math.sin(0.2))
     points = aero.get_bound_vortex_output_port().Eval(aero.GetMyContextFromRoot(context)).reshape(2, 3)
     np.testing.assert_allclose(points.mean(axis=0), 0.7 * strip_velocity(5.0, 0.1), atol=1e-15)
+
+
+def flapping_aerobat(free_floating: bool, config: AeroConfig = AeroConfig()):
+    """The full plant flapping at 10 Hz (generator → crank servos, regulators held at nominal) with the
+    aerodynamics connected through the plant's ports; loggers of the total moment and force at every
+    plant step."""
+    from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain, Multiplexer
+
+    from aerobat_drake.generator import Generator
+    from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
+    from aerobat_drake.plant import PlantConfig, add_aerobat
+
+    builder = DiagramBuilder()
+    aerobat = add_aerobat(builder, PlantConfig(free_floating=free_floating))
+    generator = builder.AddSystem(Generator())
+    lengths = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
+    held = builder.AddSystem(ConstantVectorSource(np.concatenate([lengths, np.zeros(6)])))
+    mux = builder.AddSystem(Multiplexer([4, 12]))
+    builder.Connect(generator.get_crank_desired_state_output_port(), mux.get_input_port(0))
+    builder.Connect(held.get_output_port(), mux.get_input_port(1))
+    to_desired = builder.AddSystem(MatrixGain(aerobat.desired_state_from_commands()))
+    builder.Connect(mux.get_output_port(), to_desired.get_input_port())
+    builder.Connect(to_desired.get_output_port(), aerobat.plant.get_desired_state_input_port(aerobat.model_instance))
+    aero = add_indicial_aero(builder, aerobat.plant, config)
+    step = aerobat.plant.time_step()
+    logs = {name: LogVectorOutput(port, builder, step) for name, port in
+            (("moment", aero.get_total_moment_output_port()), ("force", aero.get_total_force_output_port()))}
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    aerobat.set_posture(aerobat.plant.GetMyMutableContextFromRoot(context), generator.config.initial_crank_angle,
+                        lengths, generator.config.crank_rate)
+    ResetIntegratorFromFlags(simulator, "runge_kutta3", step)
+    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    return simulator, aerobat, aero, logs
+
+
+def test_plant_wing_bodies_carry_the_strips_where_the_prescribed_gait_puts_them():
+    """The full plant at a crank angle and body state: its wing bodies' aerodynamic wrenches equal those of
+    the kinematic stand-in (PrescribedFlapping) at the same phase: the plant's frames are the ones the
+    strip layout assumes."""
+    simulator, aerobat, aero, _ = flapping_aerobat(free_floating=True)
+    context = simulator.get_mutable_context()
+    plant_context = aerobat.plant.GetMyMutableContextFromRoot(context)
+    motion = PrescribedFlapping(samples=360)
+    t = motion.sample_times[37]
+    X_WB = RigidTransform(RotationMatrix.MakeYRotation(0.2), [0.1, 0.2, 0.3])
+    V_WB = SpatialVelocity(np.zeros(3), [2.0, 0.1, -0.3])
+    from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
+    aerobat.set_posture(plant_context, -math.pi / 2 + 2 * math.pi * 10.0 * t, np.tile(NOMINAL_REGULATOR_LENGTHS, 2),
+                        2 * math.pi * 10.0)
+    aerobat.set_body_state(plant_context, X_WB, V_WB)
+    motion.X_WB0 = RigidTransform(X_WB.rotation(), X_WB.translation() - t * V_WB.translational())
+    motion.V_WB = V_WB
+    reference, _ = robot_aero()
+    reference_context = reference.CreateDefaultContext()
+    fix_motion(reference, reference_context, *motion(t))
+    expected = {int(f.body_index): f.F_Bq_W.get_coeffs()
+                for f in reference.get_spatial_forces_output_port().Eval(reference_context)}
+    forces = aero.get_spatial_forces_output_port().Eval(aero.GetMyContextFromRoot(context))
+    assert len(forces) == 4
+    for force in forces:
+        name = aerobat.plant.get_body(force.body_index).name()
+        np.testing.assert_allclose(force.F_Bq_W.get_coeffs(), expected[ROBOT_BODY_INDEX[name]], rtol=1e-8,
+                                   atol=1e-9)
+
+
+def test_symmetric_gait_in_the_full_plant_has_no_roll_or_yaw_moment():
+    """1 s of flapping (10 cycles) of the full plant, body held in a 2 m/s head wind, symmetric gait:
+    the roll and yaw moments about the CoM vanish to round-off at every plant step."""
+    simulator, aerobat, aero, logs = flapping_aerobat(free_floating=False)
+    context = simulator.get_mutable_context()
+    aero.get_wind_velocity_input_port().FixValue(aero.GetMyMutableContextFromRoot(context), [-2.0, 0.0, 0.0])
+    simulator.AdvanceTo(1.0)
+    moment = logs["moment"].FindLog(context).data()
+    force = logs["force"].FindLog(context).data()
+    assert moment.shape[1] >= 10000
+    scale = np.abs(moment[1]).max()  # the pitch moment sets the scale
+    assert scale > 1e-3 and np.abs(force[2]).max() > 0.1
+    assert np.abs(moment[0]).max() < 1e-10 * scale
+    assert np.abs(moment[2]).max() < 1e-10 * scale
+    assert np.abs(force[1]).max() < 1e-10 * np.abs(force).max()
