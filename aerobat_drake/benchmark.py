@@ -33,9 +33,11 @@ def wake_frame_cost(grid_points: int = 100, repeats: int = 5, frequency: float =
     return result
 
 
-def _flapping_aerobat(with_aero: bool):
-    """Simulator of the full plant flapping at 10 Hz (regulators held at nominal), body free, 2 m/s forward;
-    with or without the aerodynamics; fixed-step RK3 at the plant's step."""
+def flapping_aerobat(with_aero: bool, free_floating: bool = True):
+    """Simulator of the full plant flapping at 10 Hz (generator → crank servos, regulators held at
+    nominal), with or without the aerodynamics connected through the plant's ports; the body free and
+    moving forward at 2 m/s, or welded; fixed-step RK3 at the plant's step. Returns (simulator, aerobat,
+    aero or None)."""
     import math
 
     import numpy as np
@@ -48,10 +50,10 @@ def _flapping_aerobat(with_aero: bool):
     from aerobat_drake.aero import add_indicial_aero
     from aerobat_drake.generator import Generator
     from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
-    from aerobat_drake.plant import add_aerobat
+    from aerobat_drake.plant import PlantConfig, add_aerobat
 
     builder = DiagramBuilder()
-    aerobat = add_aerobat(builder)
+    aerobat = add_aerobat(builder, PlantConfig(free_floating=free_floating))
     generator = builder.AddSystem(Generator())
     lengths = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
     held = builder.AddSystem(ConstantVectorSource(np.concatenate([lengths, np.zeros(6)])))
@@ -65,7 +67,8 @@ def _flapping_aerobat(with_aero: bool):
     simulator = Simulator(builder.Build())
     plant_context = aerobat.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     aerobat.set_posture(plant_context, -math.pi / 2, lengths, 2 * math.pi * 10.0)
-    aerobat.set_body_state(plant_context, RigidTransform(), SpatialVelocity(np.zeros(3), [2.0, 0.0, 0.0]))
+    if free_floating:
+        aerobat.set_body_state(plant_context, RigidTransform(), SpatialVelocity(np.zeros(3), [2.0, 0.0, 0.0]))
     ResetIntegratorFromFlags(simulator, "runge_kutta3", aerobat.plant.time_step())
     simulator.get_mutable_integrator().set_fixed_step_mode(True)
     return simulator, aerobat, aero
@@ -81,7 +84,7 @@ def aero_derivative_cost(repeats: int = 3000) -> dict:
     """
     import numpy as np
 
-    simulator, aerobat, aero = _flapping_aerobat(with_aero=True)
+    simulator, aerobat, aero = flapping_aerobat(with_aero=True)
     root = simulator.get_mutable_context()
     context = aero.GetMyMutableContextFromRoot(root)
     plant_context = aerobat.plant.GetMyMutableContextFromRoot(root)
@@ -121,7 +124,7 @@ def aero_simulation_overhead(duration: float = 0.2) -> dict:
     RK3 at the plant's 1e-4 s step, after 0.01 s of warm-up), and the difference."""
     result = {}
     for label, with_aero in (("without_aero", False), ("with_aero", True)):
-        simulator, _, _ = _flapping_aerobat(with_aero)
+        simulator, _, _ = flapping_aerobat(with_aero)
         simulator.AdvanceTo(0.01)
         start = time.perf_counter()
         simulator.AdvanceTo(0.01 + duration)

@@ -10,11 +10,12 @@ from pydrake.multibody.math import SpatialVelocity
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from aerobat_drake.aero import (HIGH_ALPHA_MODELS, ROBOT_BODY_INDEX, AeroConfig, IndicialAero,
                                 PrescribedBodyMotion, PrescribedFlapping, StripConfig, add_indicial_aero,
                                 plain_wing_strip_geometry, robot_strip_geometry, steady_translation)
+from aerobat_drake.benchmark import flapping_aerobat
 from aerobat_drake.config import ConfigError, load_typed
 
 RHO = 1.225
@@ -352,46 +353,11 @@ def test_prescribed_motion_source_drives_the_system():
     np.testing.assert_allclose(points.mean(axis=0), 0.7 * strip_velocity(5.0, 0.1), atol=1e-15)
 
 
-def flapping_aerobat(free_floating: bool, config: AeroConfig = AeroConfig()):
-    """The full plant flapping at 10 Hz (generator → crank servos, regulators held at nominal) with the
-    aerodynamics connected through the plant's ports; loggers of the total moment and force at every
-    plant step."""
-    from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain, Multiplexer
-
-    from aerobat_drake.generator import Generator
-    from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
-    from aerobat_drake.plant import PlantConfig, add_aerobat
-
-    builder = DiagramBuilder()
-    aerobat = add_aerobat(builder, PlantConfig(free_floating=free_floating))
-    generator = builder.AddSystem(Generator())
-    lengths = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
-    held = builder.AddSystem(ConstantVectorSource(np.concatenate([lengths, np.zeros(6)])))
-    mux = builder.AddSystem(Multiplexer([4, 12]))
-    builder.Connect(generator.get_crank_desired_state_output_port(), mux.get_input_port(0))
-    builder.Connect(held.get_output_port(), mux.get_input_port(1))
-    to_desired = builder.AddSystem(MatrixGain(aerobat.desired_state_from_commands()))
-    builder.Connect(mux.get_output_port(), to_desired.get_input_port())
-    builder.Connect(to_desired.get_output_port(), aerobat.plant.get_desired_state_input_port(aerobat.model_instance))
-    aero = add_indicial_aero(builder, aerobat.plant, config)
-    step = aerobat.plant.time_step()
-    logs = {name: LogVectorOutput(port, builder, step) for name, port in
-            (("moment", aero.get_total_moment_output_port()), ("force", aero.get_total_force_output_port()))}
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    aerobat.set_posture(aerobat.plant.GetMyMutableContextFromRoot(context), generator.config.initial_crank_angle,
-                        lengths, generator.config.crank_rate)
-    ResetIntegratorFromFlags(simulator, "runge_kutta3", step)
-    simulator.get_mutable_integrator().set_fixed_step_mode(True)
-    return simulator, aerobat, aero, logs
-
-
 def test_plant_wing_bodies_carry_the_strips_where_the_prescribed_gait_puts_them():
     """The full plant at a crank angle and body state: its wing bodies' aerodynamic wrenches equal those of
     the kinematic stand-in (PrescribedFlapping) at the same phase: the plant's frames are the ones the
     strip layout assumes."""
-    simulator, aerobat, aero, _ = flapping_aerobat(free_floating=True)
+    simulator, aerobat, aero = flapping_aerobat(with_aero=True)
     context = simulator.get_mutable_context()
     plant_context = aerobat.plant.GetMyMutableContextFromRoot(context)
     motion = PrescribedFlapping(samples=360)
@@ -420,12 +386,20 @@ def test_plant_wing_bodies_carry_the_strips_where_the_prescribed_gait_puts_them(
 def test_symmetric_gait_in_the_full_plant_has_no_roll_or_yaw_moment():
     """1 s of flapping (10 cycles) of the full plant, body held in a 2 m/s head wind, symmetric gait:
     the roll and yaw moments about the CoM vanish to round-off at every plant step."""
-    simulator, aerobat, aero, logs = flapping_aerobat(free_floating=False)
+    simulator, aerobat, aero = flapping_aerobat(with_aero=True, free_floating=False)
     context = simulator.get_mutable_context()
-    aero.get_wind_velocity_input_port().FixValue(aero.GetMyMutableContextFromRoot(context), [-2.0, 0.0, 0.0])
+    aero_context = aero.GetMyMutableContextFromRoot(context)
+    aero.get_wind_velocity_input_port().FixValue(aero_context, [-2.0, 0.0, 0.0])
+    moments, forces = [], []
+
+    def record(root_context):
+        moments.append(aero.get_total_moment_output_port().Eval(aero_context))
+        forces.append(aero.get_total_force_output_port().Eval(aero_context))
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(record)
     simulator.AdvanceTo(1.0)
-    moment = logs["moment"].FindLog(context).data()
-    force = logs["force"].FindLog(context).data()
+    moment, force = np.array(moments).T, np.array(forces).T
     assert moment.shape[1] >= 10000
     scale = np.abs(moment[1]).max()  # the pitch moment sets the scale
     assert scale > 1e-3 and np.abs(force[2]).max() > 0.1
