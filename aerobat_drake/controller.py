@@ -60,8 +60,6 @@ from aerobat_drake.config import (
 )
 from aerobat_drake.prediction import (
     LENGTHS,
-    LENGTHS_MAX,
-    LENGTHS_MIN,
     NUM_REGULATORS,
     NUM_STATES,
     OMEGA,
@@ -88,7 +86,7 @@ the optimal t_f (s); 1 if the last solve succeeded, else 0."""
 _STATE_SCALE = np.array([1e-3] * 6 + [0.1] * 6 + [0.1, 0.1] + [1.0] * 3)
 """Typical magnitudes of Y (m, m/s, rad, rad/s): variable scaling and defect-row scaling."""
 _COMMAND_SCALE = 1e-3
-_HORIZON_SCALE = 0.01
+_HORIZON_SCALE = 1e-4
 
 
 @dataclasses.dataclass
@@ -101,28 +99,29 @@ class ControllerConfig:
     """n, the number of knots of the horizon (the paper's 5-step horizon)."""
     horizon_bounds: list[float] = dataclasses.field(default_factory=lambda: [0.02, 0.05])
     """[t_f,min, t_f,max], s: bounds of the horizon length t_f, a decision variable."""
-    weights: list[float] = dataclasses.field(default_factory=lambda: [1.0, 1.0, 0.01, 0.01, 0.01])
-    """Diagonal of C for z = [roll, pitch, ωx, ωy, ωz] (1/rad², s²/rad²)."""
-    command_weight: float = 10.0
+    weights: list[float] = dataclasses.field(default_factory=lambda: [100.0, 100.0, 0.01, 0.01, 0.01])
+    """Diagonal of C for z = [roll, pitch, ωx, ωy, ωz] (1/rad², s²/rad²). The paper gives no values; the
+    small rate weights keep a short horizon from trading angle error for rate, and the overall scale sets
+    how tightly SNOPT's relative optimality tolerance resolves the optimum."""
+    command_weight: float = 1000.0
     """r, weight on |Ω_i − L_nom|² (1/m²): a regularisation (0 gives the paper's cost exactly)."""
     solver: str = "snopt"
     """"snopt" or "ipopt"."""
     snopt_options: dict[str, float] = dataclasses.field(default_factory=lambda: {
         "Major feasibility tolerance": 1e-6,
-        "Major optimality tolerance": 1e-5,
+        "Major optimality tolerance": 1e-4,
     })
     """Real-valued SNOPT options."""
     snopt_int_options: dict[str, int] = dataclasses.field(default_factory=lambda: {
         "Major iterations limit": 100,
         "Iterations limit": 2000,
+        "Verify level": -1,
     })
     """Integer-valued SNOPT options."""
     ipopt_options: dict[str, float] = dataclasses.field(default_factory=lambda: {"tol": 1e-8})
     """Real-valued IPOPT options."""
     ipopt_int_options: dict[str, int] = dataclasses.field(default_factory=lambda: {"max_iter": 200, "print_level": 0})
     """Integer-valued IPOPT options."""
-    crank_angle_initial: float = -math.pi / 2
-    """φ0 at t = 0, rad, used when the `crank_angle` input is not connected (the generator starts at −90°)."""
 
     def validate(self, path: str) -> None:
         check_positive(f"{path}.period", self.period)
@@ -141,8 +140,6 @@ class ControllerConfig:
             for key, value in getattr(self, name).items():
                 if not math.isfinite(value):
                     raise ConfigError(f"{path}.{name}[{key!r}] = {value!r} is invalid: must be finite")
-        if not math.isfinite(self.crank_angle_initial):
-            raise ConfigError(f"{path}.crank_angle_initial = {self.crank_angle_initial!r} is invalid: must be finite")
 
 
 def knot_times(horizon: float, knots: int) -> np.ndarray:
@@ -305,6 +302,7 @@ class CollocationProgram:
         self.evaluations = 0
         row_scale = np.tile(1.0 / _STATE_SCALE, n - 1)
         self._row_scale = row_scale
+        self._identity = np.eye(self.variables.size)
         num_defects = NUM_STATES * (n - 1)
         self.defects = prog.AddConstraint(self._defect_function, np.zeros(num_defects), np.zeros(num_defects),
                                           self.variables, "hermite_simpson_defects")
@@ -313,10 +311,10 @@ class CollocationProgram:
         self.initial_state = prog.AddBoundingBoxConstraint(np.zeros(NUM_STATES), np.zeros(NUM_STATES), self.states[0])
         self.initial_state.evaluator().set_description("initial_state")
         self.state_strokes = prog.AddBoundingBoxConstraint(
-            np.tile(LENGTHS_MIN, n - 1), np.tile(LENGTHS_MAX, n - 1), self.states[1:, LENGTHS].ravel())
+            np.tile(model.lengths_min, n - 1), np.tile(model.lengths_max, n - 1), self.states[1:, LENGTHS].ravel())
         self.state_strokes.evaluator().set_description("regulator_length_strokes")
         self.command_strokes = prog.AddBoundingBoxConstraint(
-            np.tile(LENGTHS_MIN, n), np.tile(LENGTHS_MAX, n), self.commands.ravel())
+            np.tile(model.lengths_min, n), np.tile(model.lengths_max, n), self.commands.ravel())
         self.command_strokes.evaluator().set_description("regulator_command_strokes")
         self.horizon_bounds = prog.AddBoundingBoxConstraint(*config.horizon_bounds, self.horizon)
         self.horizon_bounds.evaluator().set_description("horizon_bounds")
@@ -352,7 +350,16 @@ class CollocationProgram:
             value = ExtractValue(x).ravel()
             y, u, tf = self._unpack(value)
             d, jac = hermite_simpson_defects(self.model, y, u, tf, self._phase0, self._air_velocity, jacobian=True)
-            return InitializeAutoDiff(d.ravel() * self._row_scale, (jac * self._row_scale[:, None]) @ ExtractGradient(x))
+            jac *= self._row_scale[:, None]
+            gradient = ExtractGradient(x)
+            # The solvers pass a diagonal dx/dz (the variable scaling): scale columns instead of a
+            # (multi-threaded BLAS) matrix product.
+            diagonal = np.diagonal(gradient)
+            if gradient.shape == self._identity.shape and np.array_equal(gradient, diagonal * self._identity):
+                jac *= diagonal
+            else:
+                jac = jac @ gradient
+            return InitializeAutoDiff(d.ravel() * self._row_scale, jac)
         y, u, tf = self._unpack(np.asarray(x, dtype=float))
         return hermite_simpson_defects(self.model, y, u, tf, self._phase0, self._air_velocity).ravel() * self._row_scale
 
@@ -409,8 +416,8 @@ class CollocationProgram:
         times = shift + knot_times(tf, n)
         y, u = hermite_interpolate(self.model, y_prev, u_prev, tf, phase0_previous, times, air_velocity_B)
         y[0] = initial_state
-        y[1:, LENGTHS] = np.clip(y[1:, LENGTHS], LENGTHS_MIN, LENGTHS_MAX)
-        u = np.clip(u, LENGTHS_MIN, LENGTHS_MAX)
+        y[1:, LENGTHS] = np.clip(y[1:, LENGTHS], self.model.lengths_min, self.model.lengths_max)
+        u = np.clip(u, self.model.lengths_min, self.model.lengths_max)
         tf = float(np.clip(tf, *self.config.horizon_bounds))
         return np.concatenate([y.ravel(), u.ravel(), [tf]])
 
@@ -437,9 +444,9 @@ def solve_direct_collocation(model: PredictionModel, config: ControllerConfig, i
     for i in range(n):
         u = dircol.input(i)
         x = dircol.state(i)
-        prog.AddBoundingBoxConstraint(LENGTHS_MIN, LENGTHS_MAX, u)
+        prog.AddBoundingBoxConstraint(model.lengths_min, model.lengths_max, u)
         if i > 0:
-            prog.AddBoundingBoxConstraint(LENGTHS_MIN, LENGTHS_MAX, x[LENGTHS])
+            prog.AddBoundingBoxConstraint(model.lengths_min, model.lengths_max, x[LENGTHS])
     weights = np.asarray(config.weights, dtype=float)
     z_ref = np.zeros(NUM_TRACKED)
     z_ref[:2] = reference
@@ -525,7 +532,7 @@ class CollocationController(LeafSystem):
     def _crank_angle(self, context) -> float:
         if self.crank_angle_input.HasValue(context):
             return float(self.crank_angle_input.Eval(context)[0])
-        return self.config.crank_angle_initial + self.model.phase_rate * context.get_time()
+        return self.model.crank_angle_initial + self.model.phase_rate * context.get_time()
 
     def _update(self, context, discrete_state):
         body = self.body_state_input.Eval(context)

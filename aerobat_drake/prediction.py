@@ -22,11 +22,14 @@ F has three parts:
 
 The moment map is a phase-dependent linearisation of the moment about the CoM, expressed in B:
 
-    M(φ, x) = Σ_k b_k(φ) · C_k · [1, x],   x = [L − L_nom (6), L̇ (6), ω_B (3), v_B − v_B0 (3)]
+    M(φ, x) = Σ_k b_k(φ) · C_k · ψ(x),   ψ = [1, x, d², d³],   x = [d = L − L_nom (6), L̇ (6), ω_B (3), v_B − v_B0 (3)]
 
 with b(φ) = [1, cos φ, sin φ, …, cos Kφ, sin Kφ] a truncated Fourier basis of K harmonics in the crank
 angle, and v_B the body's velocity relative to the air, expressed in B (m/s), v_B0 the identification's
-trim value. The coefficients C_k (3 × 19 each) are fitted by least squares (:func:`fit_moment_map`) to
+trim value. The lengths enter with their squares and cubes (elementwise) because the moment saturates
+over the strokes (L3b, whose nominal value sits 0.8 mm above its lower limit, most of all); the other
+inputs enter linearly and no products of two inputs are modelled. The coefficients C_k (3 × 31 each)
+are fitted by least squares (:func:`fit_moment_map`) to
 moments sampled from the project's full model by ``scripts/identify_prediction_model.py``, which writes
 them, with the inertia, the nominal lengths and the fit residuals, to a versioned JSON file
 (``models/prediction_model.json``). Nothing in it is hand-tuned; the number of harmonics and the sampling
@@ -49,7 +52,9 @@ from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKE
 NUM_REGULATORS = 6
 NUM_STATES = 17
 NUM_MOMENT_INPUTS = 18
-"""Columns of x in the moment map: L − L_nom (6), L̇ (6), ω_B (3), v_B − v_B0 (3)."""
+"""Entries of x in the moment map: L − L_nom (6), L̇ (6), ω_B (3), v_B − v_B0 (3)."""
+NUM_FEATURES = 1 + NUM_MOMENT_INPUTS + 12
+"""Features of the moment map: [1, x (18), d² (6), d³ (6)] with d = L − L_nom."""
 
 LENGTHS = slice(0, 6)
 RATES = slice(6, 12)
@@ -98,18 +103,19 @@ def fourier_basis_derivative(phase, harmonics: int) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class MomentMap:
-    """M(φ, x) = Σ_k b_k(φ) C_k [1, x]: moment about the robot CoM in B (N·m).
+    """M(φ, x) = Σ_k b_k(φ) C_k ψ(x): moment about the robot CoM in B (N·m).
 
-    `coefficients` has shape (2K+1, 3, 1 + NUM_MOMENT_INPUTS); column 0 is M0(φ), columns 1.. the gains
-    on x = [L − L_nom, L̇, ω_B, v_B − v_B0] (units N·m per m, per m/s, per rad/s, per m/s).
+    `coefficients` has shape (2K+1, 3, NUM_FEATURES) for ψ = [1, x, d², d³]: column 0 is M0(φ), then the
+    gains on x = [d = L − L_nom, L̇, ω_B, v_B − v_B0] (N·m per m, per m/s, per rad/s, per m/s), then on
+    d² (N·m/m²) and d³ (N·m/m³).
     """
 
     coefficients: np.ndarray
 
     def __post_init__(self):
         c = np.asarray(self.coefficients, dtype=float)
-        if c.ndim != 3 or c.shape[0] % 2 != 1 or c.shape[1:] != (3, 1 + NUM_MOMENT_INPUTS):
-            raise ValueError(f"moment map coefficients must have shape (2K+1, 3, {1 + NUM_MOMENT_INPUTS}), "
+        if c.ndim != 3 or c.shape[0] % 2 != 1 or c.shape[1:] != (3, NUM_FEATURES):
+            raise ValueError(f"moment map coefficients must have shape (2K+1, 3, {NUM_FEATURES}), "
                              f"got {c.shape}")
         if not np.all(np.isfinite(c)):
             raise ValueError("moment map coefficients must be finite")
@@ -122,27 +128,34 @@ class MomentMap:
         return (self.coefficients.shape[0] - 1) // 2
 
     def matrices(self, phase) -> np.ndarray:
-        """[M0 | G](φ) for each φ: shape (N, 3, 19)."""
+        """Σ_k b_k(φ) C_k for each φ: shape (N, 3, NUM_FEATURES)."""
         basis = fourier_basis(phase, self.harmonics)
-        return (basis @ self._flat).reshape(-1, 3, 1 + NUM_MOMENT_INPUTS)
+        return (basis @ self._flat).reshape(-1, 3, NUM_FEATURES)
 
     def matrices_derivative(self, phase) -> np.ndarray:
-        """d[M0 | G]/dφ for each φ: shape (N, 3, 19)."""
+        """Σ_k b_k'(φ) C_k for each φ: shape (N, 3, NUM_FEATURES)."""
         basis = fourier_basis_derivative(phase, self.harmonics)
-        return (basis @ self._flat).reshape(-1, 3, 1 + NUM_MOMENT_INPUTS)
+        return (basis @ self._flat).reshape(-1, 3, NUM_FEATURES)
 
     def moment(self, phase, x) -> np.ndarray:
         """M for each (φ, x): x of shape (N, 18), result (N, 3)."""
-        x = np.atleast_2d(x)
-        m = self.matrices(phase)
-        return m[:, :, 0] + np.einsum("nij,nj->ni", m[:, :, 1:], x)
+        return np.einsum("nij,nj->ni", self.matrices(phase), features(np.atleast_2d(x)))
 
     def moment_generic(self, phase, x):
         """M for one (φ, x) with any scalar type (float, AutoDiffXd, Expression): a length-3 array."""
         k = np.arange(1, self.harmonics + 1)
         basis = np.concatenate([[1.0], np.ravel(np.column_stack([np.cos(k * phase), np.sin(k * phase)]))])
         m = np.tensordot(basis, self.coefficients, axes=(0, 0))
-        return m[:, 0] + m[:, 1:] @ np.asarray(x)
+        x = np.asarray(x)
+        d = x[0:6]
+        return m[:, 0] + m[:, 1:19] @ x + m[:, 19:25] @ (d * d) + m[:, 25:31] @ (d * d * d)
+
+
+def features(x) -> np.ndarray:
+    """ψ(x) = [1, x, d², d³] for a batch x (N, 18): shape (N, NUM_FEATURES)."""
+    x = np.atleast_2d(x)
+    d = x[:, 0:6]
+    return np.column_stack([np.ones(x.shape[0]), x, d * d, d * d * d])
 
 
 def fit_moment_map(phase, x, moment, harmonics: int) -> tuple[MomentMap, dict]:
@@ -165,14 +178,14 @@ def fit_moment_map(phase, x, moment, harmonics: int) -> tuple[MomentMap, dict]:
     if x.shape != (n, NUM_MOMENT_INPUTS) or moment.shape != (n, 3):
         raise ValueError(f"need phase (N,), x (N, {NUM_MOMENT_INPUTS}), moment (N, 3); got "
                          f"{phase.shape}, {x.shape}, {moment.shape}")
-    regressors = np.column_stack([np.ones(n), x])
+    regressors = features(x)
     basis = fourier_basis(phase, harmonics)
     design = (basis[:, :, None] * regressors[:, None, :]).reshape(n, -1)
     scale = np.linalg.norm(design, axis=0)
     scale[scale == 0] = 1.0
     solution, _, rank, singular = np.linalg.lstsq(design / scale, moment, rcond=None)
     solution = solution / scale[:, None]
-    coefficients = solution.reshape(2 * harmonics + 1, 1 + NUM_MOMENT_INPUTS, 3).transpose(0, 2, 1)
+    coefficients = solution.reshape(2 * harmonics + 1, NUM_FEATURES, 3).transpose(0, 2, 1)
     residual = moment - design @ solution
     stats = {
         "samples": int(n),
@@ -203,6 +216,12 @@ class PredictionModel:
     """L_nom, metres (6)."""
     air_velocity_nominal: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     """v_B0, the body's air-relative velocity in B at which the map was identified, m/s."""
+    lengths_min: np.ndarray = dataclasses.field(default_factory=lambda: LENGTHS_MIN.copy())
+    """Lower stroke limits of L and Ω, metres (6)."""
+    lengths_max: np.ndarray = dataclasses.field(default_factory=lambda: LENGTHS_MAX.copy())
+    """Upper stroke limits of L and Ω, metres (6)."""
+    crank_angle_initial: float = -math.pi / 2
+    """φ0 of φ(t) = φ0 + 2πf t, rad (the generator's crank angle at t = 0)."""
     metadata: dict = dataclasses.field(default_factory=dict, compare=False)
     """Provenance and fit statistics from the data file."""
 
@@ -218,6 +237,10 @@ class PredictionModel:
         object.__setattr__(self, "_inertia_inverse", np.linalg.inv(inertia))
         object.__setattr__(self, "lengths_nominal", np.asarray(self.lengths_nominal, dtype=float).reshape(6))
         object.__setattr__(self, "air_velocity_nominal", np.asarray(self.air_velocity_nominal, dtype=float).reshape(3))
+        for name in ("lengths_min", "lengths_max"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float).reshape(6))
+        if not np.all(self.lengths_min < self.lengths_max):
+            raise ValueError(f"stroke limits must satisfy min < max, got {self.lengths_min} and {self.lengths_max}")
 
     @property
     def phase_rate(self) -> float:
@@ -264,7 +287,8 @@ class PredictionModel:
         f[:, PITCH] = cr * w[:, 1] - sr * w[:, 2]
         x = self._moment_inputs(y, v)
         m = self.moment_map.matrices(phase)
-        moment = m[:, :, 0] + np.einsum("nij,nj->ni", m[:, :, 1:], x)
+        psi = features(x)
+        moment = np.einsum("nij,nj->ni", m, psi)
         iw = w @ self.inertia
         f[:, OMEGA] = (moment - np.cross(w, iw)) @ self._inertia_inverse.T
         if not jacobians:
@@ -287,8 +311,10 @@ class PredictionModel:
         # d(ω × Iω)/dω = [ω]× I − [Iω]×
         d_gyro = _skew(w) @ self.inertia - _skew(iw)
         ginv = self._inertia_inverse
-        gains = m[:, :, 1:]
-        fy[:, OMEGA, LENGTHS] = ginv @ gains[:, :, 0:6]
+        gains = m[:, :, 1:19]
+        d = x[:, 0:6]
+        length_gain = gains[:, :, 0:6] + 2 * m[:, :, 19:25] * d[:, None, :] + 3 * m[:, :, 25:31] * (d * d)[:, None, :]
+        fy[:, OMEGA, LENGTHS] = ginv @ length_gain
         fy[:, OMEGA, RATES] = ginv @ gains[:, :, 6:12]
         fy[:, OMEGA, OMEGA] = ginv @ (gains[:, :, 12:15] - d_gyro)
 
@@ -297,7 +323,7 @@ class PredictionModel:
 
         dm = self.moment_map.matrices_derivative(phase)
         fphi = np.zeros((n, NUM_STATES))
-        fphi[:, OMEGA] = (dm[:, :, 0] + np.einsum("nij,nj->ni", dm[:, :, 1:], x)) @ ginv.T
+        fphi[:, OMEGA] = np.einsum("nij,nj->ni", dm, psi) @ ginv.T
         return f, fy, fu, fphi
 
     # ---- any scalar type (the DirectCollocation reference, symbolic checks) ----
@@ -348,29 +374,42 @@ class PredictionModel:
         tmp.replace(path)
 
     @classmethod
-    def load(cls, path: str | Path = DEFAULT_MODEL_FILE, *, natural_frequency: float, damping_ratio: float,
-             crank_frequency: float) -> "PredictionModel":
-        """Reads an identified model and combines it with the regulators' servo and the generator's frequency.
+    def load(cls, path: str | Path = DEFAULT_MODEL_FILE, regulators=None, generator=None) -> "PredictionModel":
+        """Reads an identified model and completes it from the regulators' and the generator's configs.
+
+        Args:
+            path: the data file written by scripts/identify_prediction_model.py.
+            regulators: a RegulatorConfig (ωn, ζ, strokes); the default config if None.
+            generator: a GeneratorConfig (frequency, initial crank angle); the default config if None.
 
         Raises:
             FileNotFoundError, ValueError: a missing file, an unknown format version or malformed arrays
             (the message names the file and the field).
         """
+        from aerobat_drake.generator import GeneratorConfig
+        from aerobat_drake.regulators import RegulatorConfig
+
+        regulators = RegulatorConfig() if regulators is None else regulators
+        generator = GeneratorConfig() if generator is None else generator
         path = Path(path)
         if not path.exists():
             raise FileNotFoundError(f"{path}: no identified prediction model; run scripts/identify_prediction_model.py")
         data = json.loads(path.read_text())
         if data.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"{path}: format_version = {data.get('format_version')!r}, expected {FORMAT_VERSION}")
+        lower, upper = regulators.stroke_limits()
         try:
             return cls(
                 moment_map=MomentMap(np.array(data["moment_map_coefficients"])),
                 inertia=np.array(data["inertia_B_kgm2"]),
-                natural_frequency=natural_frequency,
-                damping_ratio=damping_ratio,
-                crank_frequency=crank_frequency,
+                natural_frequency=regulators.natural_frequency,
+                damping_ratio=regulators.damping_ratio,
+                crank_frequency=generator.frequency,
                 lengths_nominal=np.array(data["lengths_nominal_m"]),
                 air_velocity_nominal=np.array(data["air_velocity_nominal_B_mps"]),
+                lengths_min=lower,
+                lengths_max=upper,
+                crank_angle_initial=generator.initial_crank_angle,
                 metadata=data.get("metadata", {}),
             )
         except (KeyError, ValueError) as e:
@@ -422,3 +461,267 @@ def PredictionSystem_(T):
 
 PredictionSystem = PredictionSystem_[None]
 """The prediction model as a double-valued system (see :func:`PredictionSystem_`)."""
+
+
+# ---- identification from the full model (kinematics + plant + indicial aerodynamics) ----
+
+@dataclasses.dataclass
+class IdentificationConfig:
+    """Settings of :func:`identify` (SI units, radians)."""
+
+    forward_speed: float = 2.0
+    """Level flight speed relative to still air at the trim point, m/s."""
+    pitch: float = math.radians(-10.0)
+    """Body pitch at the trim point, rad (the paper's −10° reference: nose up)."""
+    samples_per_cycle: int = 120
+    """Time samples of one crank cycle (the periodic lag solution uses the trapezoidal rule on them)."""
+    harmonics: int = 6
+    """K, harmonics of the crank angle in the moment map."""
+    steps: list[float] = dataclasses.field(default_factory=lambda: [5e-4] * 6 + [0.02] * 6 + [0.5] * 3 + [0.2] * 3)
+    """Central-difference steps of x = [L − L_nom (m), L̇ (m/s), ω_B (rad/s), v_B − v_B0 (m/s)]."""
+    stroke_fractions: list[float] = dataclasses.field(default_factory=lambda: [0.02, 0.15, 0.35, 0.6, 0.8, 0.98])
+    """Each regulator alone is also set to these fractions of its stroke (for the d², d³ terms)."""
+
+    def validate(self, path: str) -> None:
+        from aerobat_drake.config import check_length, check_positive, check_range
+
+        check_positive(f"{path}.forward_speed", self.forward_speed)
+        check_range(f"{path}.pitch", self.pitch, -math.pi / 3, math.pi / 3)
+        if not (isinstance(self.samples_per_cycle, int) and self.samples_per_cycle >= 24):
+            raise ValueError(f"{path}.samples_per_cycle = {self.samples_per_cycle!r} is invalid: must be an integer >= 24")
+        if not (isinstance(self.harmonics, int) and 0 <= 2 * self.harmonics + 1 <= self.samples_per_cycle):
+            raise ValueError(f"{path}.harmonics = {self.harmonics!r} is invalid: must be an integer with "
+                             f"2K + 1 <= samples_per_cycle")
+        check_length(f"{path}.steps", self.steps, NUM_MOMENT_INPUTS)
+        for i, s in enumerate(self.steps):
+            check_positive(f"{path}.steps[{i}]", s)
+        for i, f in enumerate(self.stroke_fractions):
+            check_range(f"{path}.stroke_fractions[{i}]", f, 0.0, 1.0)
+
+
+class FullModelMoments:
+    """The full model's moment about the robot's CoM over one crank cycle in a prescribed, periodic motion.
+
+    The plant (plant.py) places every body for a crank angle φ, the regulator lengths L and rates L̇
+    (`AerobatPlant.set_posture`) and the body's attitude and spatial velocity; `IndicialAero` (aero.py)
+    gives the moment about the CoM of all bodies, in B. The Wagner lag states obey the linear
+    time-periodic ξ̇ = A_ξ(t) ξ + B_ξ(t) y1(t) along the motion; their periodic solution ξ(0) = ξ(T) is
+    found exactly for the trapezoidal discretisation on the samples (monodromy), so each moment is the
+    periodic steady state of the flow, not a transient.
+    """
+
+    def __init__(self, regulators=None, generator=None, plant_config=None, aero_config=None,
+                 config: IdentificationConfig | None = None):
+        from pydrake.systems.framework import DiagramBuilder
+
+        from aerobat_drake.aero import AeroConfig, add_indicial_aero
+        from aerobat_drake.generator import GeneratorConfig
+        from aerobat_drake.plant import PlantConfig, add_aerobat
+        from aerobat_drake.regulators import RegulatorConfig
+
+        self.config = config if config is not None else IdentificationConfig()
+        self.config.validate("identification")
+        self.regulators = regulators if regulators is not None else RegulatorConfig()
+        self.generator = generator if generator is not None else GeneratorConfig()
+        builder = DiagramBuilder()
+        self.aerobat = add_aerobat(builder, plant_config if plant_config is not None else PlantConfig())
+        self.aero = add_indicial_aero(builder, self.aerobat.plant,
+                                      aero_config if aero_config is not None else AeroConfig(), connect_forces=False)
+        self.diagram = builder.Build()
+        self._context = self.diagram.CreateDefaultContext()
+        self._plant_context = self.aerobat.plant.GetMyMutableContextFromRoot(self._context)
+        self._aero_context = self.aero.GetMyMutableContextFromRoot(self._context)
+        n = self.config.samples_per_cycle
+        self.period = 1.0 / self.generator.frequency
+        self.times = self.period * np.arange(n) / n
+        self.phases = self.generator.initial_crank_angle + self.generator.crank_rate * self.times
+        from pydrake.math import RollPitchYaw
+
+        self.R_WB = RollPitchYaw(0.0, self.config.pitch, 0.0).ToRotationMatrix()
+        self.air_velocity_nominal = self.R_WB.inverse() @ np.array([self.config.forward_speed, 0.0, 0.0])
+        self._posture_cache: dict[tuple, list] = {}
+        self._rate_columns = None
+
+    def _postures(self, lengths) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(q, v) of the plant at each sample for lengths L held (L̇ = 0), cached."""
+        key = tuple(np.round(np.asarray(lengths, dtype=float), 12))
+        if key not in self._posture_cache:
+            plant, context = self.aerobat.plant, self._plant_context
+            out = []
+            for phase in self.phases:
+                self.aerobat.set_posture(context, phase, lengths, self.generator.crank_rate, np.zeros(6))
+                out.append((plant.GetPositions(context).copy(), plant.GetVelocities(context).copy()))
+            self._posture_cache[key] = out
+        return self._posture_cache[key]
+
+    def _length_rate_columns(self) -> np.ndarray:
+        """∂v/∂L̇_j at each nominal-length sample: (samples, nv, 6) (v is linear in the rates)."""
+        if self._rate_columns is None:
+            plant, context = self.aerobat.plant, self._plant_context
+            cols = np.zeros((len(self.phases), plant.num_velocities(), 6))
+            for k, phase in enumerate(self.phases):
+                for j in range(6):
+                    self.aerobat.set_posture(context, phase, LENGTHS_NOMINAL, 0.0, np.eye(6)[j])
+                    cols[k, :, j] = plant.GetVelocities(context)
+            body_dofs = self._body_velocity_indices()
+            cols[:, body_dofs, :] = 0.0
+            self._rate_columns = cols
+        return self._rate_columns
+
+    def _body_velocity_indices(self) -> list[int]:
+        body = self.aerobat.body
+        start = body.floating_velocities_start_in_v() if body.is_floating_base_body() else 0
+        return list(range(start, start + 6)) if body.is_floating_base_body() else []
+
+    def inertia(self) -> np.ndarray:
+        """The robot's rotational inertia about its CoM in B, mean over the nominal cycle, kg·m²."""
+        plant, context = self.aerobat.plant, self._plant_context
+        body = self.aerobat.body
+        bodies = [plant.get_body(i).index() for i in plant.GetBodyIndices(self.aerobat.model_instance)]
+        total = np.zeros((3, 3))
+        for q, _ in self._postures(LENGTHS_NOMINAL):
+            plant.SetPositions(context, q)
+            M_BBo_B = plant.CalcSpatialInertia(context, body.body_frame(), bodies)
+            total += M_BBo_B.Shift(M_BBo_B.get_com()).CalcRotationalInertia().CopyToFullMatrix3()
+        return total / len(self.phases)
+
+    def cycle_moments(self, x) -> np.ndarray:
+        """The periodic moment over one cycle (samples, 3), N·m, for fixed moment-map inputs x (18)."""
+        from pydrake.math import RigidTransform
+        from pydrake.multibody.math import SpatialVelocity
+
+        x = np.asarray(x, dtype=float)
+        plant, pc, ac, aero = self.aerobat.plant, self._plant_context, self._aero_context, self.aero
+        lengths = self.lengths_nominal_for(x)
+        postures = self._postures(lengths)
+        rate_columns = self._length_rate_columns() if np.any(x[6:12]) else None
+        R = self.R_WB.matrix()
+        X_WB = RigidTransform(self.R_WB, np.zeros(3))
+        V_WB = SpatialVelocity(R @ x[12:15], R @ (self.air_velocity_nominal + x[15:18]))
+        n = len(self.phases)
+        nx = aero.num_continuous_states()
+        A, forcing = np.zeros((n, nx, nx)), np.zeros((n, nx))
+
+        def set_sample(k):
+            q, v = postures[k]
+            if rate_columns is not None:
+                v = v + rate_columns[k] @ x[6:12]
+            plant.SetPositions(pc, q)
+            plant.SetVelocities(pc, v)
+            self.aerobat.set_body_state(pc, X_WB, V_WB)
+
+        for k in range(n):
+            set_sample(k)
+            ss = aero.state_space(ac)
+            A[k], forcing[k] = ss.A, ss.B @ ss.y1
+        xi = _periodic_trapezoid(A, forcing, self.period / n)
+        moments = np.zeros((n, 3))
+        for k in range(n):
+            set_sample(k)
+            ac.SetContinuousState(xi[k])
+            moments[k] = aero.get_total_moment_output_port().Eval(ac)
+        return moments
+
+    @staticmethod
+    def lengths_nominal_for(x) -> np.ndarray:
+        return LENGTHS_NOMINAL + np.asarray(x)[0:6]
+
+    def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(phase, x, moment) at every sample: the nominal point, ± each input in turn, and each regulator
+        alone at the configured fractions of its stroke (1 + 36 + 6·len(stroke_fractions) cycles)."""
+        steps = np.asarray(self.config.steps, dtype=float)
+        points = [np.zeros(NUM_MOMENT_INPUTS)]
+        for j in range(NUM_MOMENT_INPUTS):
+            for sign in (1.0, -1.0):
+                x = np.zeros(NUM_MOMENT_INPUTS)
+                x[j] = sign * steps[j]
+                points.append(x)
+        lower, upper = self.regulators.stroke_limits()
+        for j in range(NUM_REGULATORS):
+            for f in self.config.stroke_fractions:
+                x = np.zeros(NUM_MOMENT_INPUTS)
+                x[j] = lower[j] + f * (upper[j] - lower[j]) - LENGTHS_NOMINAL[j]
+                points.append(x)
+        phase, xs, moments = [], [], []
+        for x in points:
+            phase.append(self.phases)
+            xs.append(np.tile(x, (len(self.phases), 1)))
+            moments.append(self.cycle_moments(x))
+        return np.concatenate(phase), np.concatenate(xs), np.concatenate(moments)
+
+
+def _periodic_trapezoid(A: np.ndarray, forcing: np.ndarray, dt: float) -> np.ndarray:
+    """Periodic solution ξ_k (k = 0..n−1, ξ_n = ξ_0) of ξ̇ = A(t)ξ + b(t) by the trapezoidal rule."""
+    n, nx = forcing.shape
+    eye = np.eye(nx)
+    steps = []
+    phi, c = eye.copy(), np.zeros(nx)
+    for k in range(n):
+        j = (k + 1) % n
+        left = np.linalg.inv(eye - 0.5 * dt * A[j])
+        m = left @ (eye + 0.5 * dt * A[k])
+        d = left @ (0.5 * dt * (forcing[k] + forcing[j]))
+        steps.append((m, d))
+        phi, c = m @ phi, m @ c + d
+    xi = np.zeros((n, nx))
+    xi[0] = np.linalg.solve(eye - phi, c)
+    for k in range(n - 1):
+        m, d = steps[k]
+        xi[k + 1] = m @ xi[k] + d
+    return xi
+
+
+def identify(sampler: FullModelMoments | None = None) -> tuple[PredictionModel, dict]:
+    """Identifies the prediction model from the full model (deterministic: no random numbers).
+
+    Returns the model (with the regulators' and the generator's parameters) and the metadata written to
+    the data file: settings, fit statistics and the one-cycle validation error
+    (:func:`validation_error`).
+    """
+    sampler = sampler if sampler is not None else FullModelMoments()
+    cfg = sampler.config
+    phase, x, moment = sampler.samples()
+    moment_map, stats = fit_moment_map(phase, x, moment, cfg.harmonics)
+    lower, upper = sampler.regulators.stroke_limits()
+    model = PredictionModel(
+        moment_map=moment_map, inertia=sampler.inertia(), natural_frequency=sampler.regulators.natural_frequency,
+        damping_ratio=sampler.regulators.damping_ratio, crank_frequency=sampler.generator.frequency,
+        lengths_nominal=LENGTHS_NOMINAL, air_velocity_nominal=sampler.air_velocity_nominal, lengths_min=lower,
+        lengths_max=upper, crank_angle_initial=sampler.generator.initial_crank_angle)
+    validation = validation_error(model, sampler, VALIDATION_POINT)
+    metadata = {
+        "generated_by": "scripts/identify_prediction_model.py",
+        "derivation": "central differences of the full model's periodic moment about the CoM at each of "
+                      "samples_per_cycle crank angles, least-squares Fourier fit (aerobat_drake.prediction)",
+        "settings": dataclasses.asdict(cfg),
+        "fit": stats,
+        "validation": validation,
+    }
+    return dataclasses.replace(model, metadata=metadata), metadata
+
+
+VALIDATION_POINT = np.array([1.5e-3, -0.5e-3, 0.4e-3, 0.6e-3, 0.8e-3, -0.3e-3,
+                             0.01, -0.01, 0.005, -0.005, 0.01, 0.0,
+                             0.3, -0.2, 0.1, 0.1, 0.0, -0.1])
+"""A point off the identification samples (all 18 inputs at once: mm-scale asymmetric lengths, rates,
+body rates and a gust), at which the one-cycle moment prediction is checked against the full model."""
+
+
+def validation_error(model: PredictionModel, sampler: FullModelMoments, x=VALIDATION_POINT) -> dict:
+    """One-cycle moment prediction error of `model` against the full model at moment-map inputs x.
+
+    Returns rms error and rms moment per axis (N·m), their ratio, and the error of the cycle mean.
+    """
+    full = sampler.cycle_moments(x)
+    predicted = model.moment_map.moment(sampler.phases, np.tile(np.asarray(x, dtype=float), (len(sampler.phases), 1)))
+    error = predicted - full
+    rms_error = np.sqrt(np.mean(error**2, axis=0))
+    rms_full = np.sqrt(np.mean(full**2, axis=0))
+    return {
+        "x": np.asarray(x, dtype=float).tolist(),
+        "rms_error_Nm": rms_error.tolist(),
+        "rms_full_Nm": rms_full.tolist(),
+        "relative_rms_error": (rms_error / np.maximum(rms_full, 1e-300)).tolist(),
+        "mean_full_Nm": full.mean(axis=0).tolist(),
+        "mean_error_Nm": error.mean(axis=0).tolist(),
+    }

@@ -1,0 +1,39 @@
+"""Identifies the collocation controller's prediction model from the full model and writes its data file.
+
+The moment map's coefficients, the robot's inertia and the trim point come from the plant (kinematics,
+masses) and the indicial aerodynamics (aerobat_drake.prediction.identify); the run is deterministic.
+Usage: python scripts/identify_prediction_model.py [--output PATH] [--speed M_PER_S] [--pitch-deg DEG]
+       [--samples N] [--harmonics K]
+"""
+
+import argparse
+import math
+from pathlib import Path
+
+from aerobat_drake.prediction import DEFAULT_MODEL_FILE, FullModelMoments, IdentificationConfig, identify
+
+
+def main() -> None:
+    defaults = IdentificationConfig()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--output", type=Path, default=DEFAULT_MODEL_FILE)
+    parser.add_argument("--speed", type=float, default=defaults.forward_speed, help="forward speed, m/s")
+    parser.add_argument("--pitch-deg", type=float, default=math.degrees(defaults.pitch), help="body pitch, deg")
+    parser.add_argument("--samples", type=int, default=defaults.samples_per_cycle, help="samples per crank cycle")
+    parser.add_argument("--harmonics", type=int, default=defaults.harmonics, help="Fourier harmonics K")
+    args = parser.parse_args()
+    config = IdentificationConfig(forward_speed=args.speed, pitch=math.radians(args.pitch_deg),
+                                  samples_per_cycle=args.samples, harmonics=args.harmonics)
+    model, metadata = identify(FullModelMoments(config=config))
+    model.to_json(args.output)
+    fit, validation = metadata["fit"], metadata["validation"]
+    print(f"wrote {args.output}")
+    print(f"fit rms residual / rms moment (x, y, z): "
+          f"{[round(r / m, 4) if m > 0 else 0.0 for r, m in zip(fit['rms_residual_Nm'], fit['rms_moment_Nm'])]}")
+    print(f"one-cycle validation rms error (N·m): {[f'{e:.3e}' for e in validation['rms_error_Nm']]}, "
+          f"relative {[round(r, 4) for r in validation['relative_rms_error']]}")
+    print(f"inertia about the CoM in B (kg·m²) diagonal: {[f'{model.inertia[i, i]:.3e}' for i in range(3)]}")
+
+
+if __name__ == "__main__":
+    main()

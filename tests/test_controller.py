@@ -1,0 +1,313 @@
+"""Tests of the collocation controller (aerobat_drake.controller).
+
+Structural and solver tests use the strip-model TEST FIXTURE of test_prediction.py (trimmed, fast);
+the closed-loop roll step uses the identified model shipped in aerobat_drake/models.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain
+
+from aerobat_drake.config import ConfigError, load_typed
+from aerobat_drake.controller import (
+    STATISTICS,
+    CollocationController,
+    CollocationProgram,
+    ControllerConfig,
+    hermite_interpolate,
+    hermite_simpson_defects,
+    knot_times,
+    solve_direct_collocation,
+)
+from aerobat_drake.prediction import (
+    LENGTHS_NOMINAL,
+    NUM_FEATURES,
+    NUM_STATES,
+    MomentMap,
+    PredictionModel,
+    PredictionSystem,
+)
+from aerobat_drake.regulators import RegulatorConfig
+from test_prediction import strip_prediction_model
+
+PITCH_REF = math.radians(-10.0)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return strip_prediction_model()[0]
+
+
+def _state(roll=0.0, pitch=PITCH_REF, omega=(0.0, 0.0, 0.0), lengths=LENGTHS_NOMINAL):
+    return np.concatenate([lengths, np.zeros(6), [roll, pitch], omega])
+
+
+def _tight(config: ControllerConfig, ipopt_tol: float = 1e-10) -> ControllerConfig:
+    config = dataclasses.replace(config, snopt_options=dict(config.snopt_options),
+                                 snopt_int_options=dict(config.snopt_int_options),
+                                 ipopt_options=dict(config.ipopt_options))
+    config.snopt_options["Major optimality tolerance"] = 1e-8
+    config.snopt_options["Major feasibility tolerance"] = 1e-9
+    config.snopt_int_options["Major iterations limit"] = 1000
+    config.ipopt_options["tol"] = ipopt_tol
+    return config
+
+
+# ---------------------------------------------------------------- the collocation scheme
+
+def _cubic_case():
+    """A model and a trajectory that satisfies it exactly and is cubic in time.
+
+    Isotropic inertia (no gyroscopic term), pitch ≡ 0, ω = (ṙ, 0, 0); the roll moment is g·(L3b − L_nom),
+    with L3b linear in time (Ω linear, L̇ constant), so ω̇x is linear and roll(t) is a cubic.
+    """
+    inertia, g = 1e-4, 2.0
+    coefficients = np.zeros((3, 3, NUM_FEATURES))
+    coefficients[0, 0, 1] = g
+    base = strip_prediction_model()[0]
+    model = dataclasses.replace(base, moment_map=MomentMap(coefficients), inertia=inertia * np.eye(3))
+    c0, c1, c2, c3 = 0.05, 0.4, 3.0, -40.0
+    a, b = 2 * inertia * c2 / g, 6 * inertia * c3 / g
+    wn, zeta = model.natural_frequency, model.damping_ratio
+
+    def trajectory(t):
+        t = np.atleast_1d(t)
+        y = np.tile(_state(pitch=0.0), (t.size, 1))
+        y[:, 0] = LENGTHS_NOMINAL[0] + a + b * t
+        y[:, 6] = b
+        y[:, 12] = c0 + c1 * t + c2 * t**2 + c3 * t**3
+        y[:, 14] = c1 + 2 * c2 * t + 3 * c3 * t**2
+        u = np.tile(LENGTHS_NOMINAL, (t.size, 1))
+        u[:, 0] = y[:, 0] + 2 * zeta * b / wn
+        return y, u
+
+    return model, trajectory
+
+
+def test_a_cubic_that_satisfies_the_dynamics_has_zero_defects_and_a_perturbed_one_does_not():
+    model, trajectory = _cubic_case()
+    horizon = 0.04
+    y, u = trajectory(knot_times(horizon, 5))
+    assert np.abs(y[:, 12] - y[0, 12]).max() > 1e-3  # the roll really moves
+    defects = hermite_simpson_defects(model, y, u, horizon, 0.3)
+    assert defects.shape == (4, NUM_STATES)
+    np.testing.assert_allclose(defects, 0.0, atol=1e-14)
+    for row, col, du in ((2, 12, 1e-4), (1, 14, 1e-3)):
+        perturbed = y.copy()
+        perturbed[row, col] += du
+        assert np.abs(hermite_simpson_defects(model, perturbed, u, horizon, 0.3)).max() > 0.1 * du
+    u_perturbed = u.copy()
+    u_perturbed[3, 0] += 1e-4
+    assert np.abs(hermite_simpson_defects(model, y, u_perturbed, horizon, 0.3)).max() > 1e-6
+    # The paper's interpolant reproduces the cubic between the knots too.
+    times = np.linspace(0.0, horizon, 17)
+    y_t, u_t = hermite_interpolate(model, y, u, horizon, 0.3, times)
+    exact_y, exact_u = trajectory(times)
+    np.testing.assert_allclose(y_t, exact_y, atol=1e-13)
+    np.testing.assert_allclose(u_t, exact_u, atol=1e-15)
+
+
+def test_defect_jacobian_matches_central_differences(model):
+    rng = np.random.default_rng(3)
+    y = np.tile(_state(0.1, -0.1, (0.5, -0.3, 0.2)), (5, 1)) + 1e-2 * rng.normal(size=(5, NUM_STATES)) * np.r_[
+        [1e-3] * 6, [1.0] * 6, [1.0] * 5]
+    u = LENGTHS_NOMINAL + 5e-4 * rng.normal(size=(5, 6))
+    horizon, phase0, v = 0.035, 0.7, np.array([1.9, 0.05, 0.1])
+    _, jac = hermite_simpson_defects(model, y, u, horizon, phase0, v, jacobian=True)
+    z = np.concatenate([y.ravel(), u.ravel(), [horizon]])
+
+    def defects(z):
+        return hermite_simpson_defects(model, z[:85].reshape(5, 17), z[85:115].reshape(5, 6), z[115], phase0, v).ravel()
+
+    steps = np.r_[np.tile(np.r_[[1e-7] * 6, [1e-5] * 6, [1e-6] * 5], 5), [1e-8] * 30, [1e-7]]
+    numeric = np.column_stack([(defects(z + h * e) - defects(z - h * e)) / (2 * h)
+                               for h, e in zip(steps, np.eye(z.size))])
+    np.testing.assert_allclose(jac, numeric, rtol=1e-5, atol=1e-6 * np.abs(jac).max())
+
+
+# ---------------------------------------------------------------- the program
+
+def test_the_program_has_five_knots_a_free_horizon_and_the_regulator_strokes(model):
+    config = ControllerConfig()
+    program = CollocationProgram(model, config)
+    assert program.states.shape == (5, NUM_STATES) and program.commands.shape == (5, 6)
+    assert program.prog.num_vars() == 5 * (17 + 6) + 1 == program.variables.size
+    assert program.horizon in list(program.horizon_bounds.variables())
+    np.testing.assert_array_equal(program.horizon_bounds.evaluator().lower_bound(), [config.horizon_bounds[0]])
+    np.testing.assert_array_equal(program.horizon_bounds.evaluator().upper_bound(), [config.horizon_bounds[1]])
+    lower, upper = RegulatorConfig().stroke_limits()
+    np.testing.assert_array_equal(program.command_strokes.evaluator().lower_bound(), np.tile(lower, 5))
+    np.testing.assert_array_equal(program.command_strokes.evaluator().upper_bound(), np.tile(upper, 5))
+    np.testing.assert_array_equal(program.state_strokes.evaluator().upper_bound(), np.tile(upper, 4))
+    assert program.defects.evaluator().num_outputs() == 4 * NUM_STATES
+    y0 = _state(0.1)
+    solution = program.solve(y0, 0.2, [0.1, PITCH_REF])
+    assert solution.success
+    np.testing.assert_allclose(solution.states[0], y0, atol=1e-12)
+    assert config.horizon_bounds[0] - 1e-9 <= solution.horizon <= config.horizon_bounds[1] + 1e-9
+
+
+def test_stroke_constraints_become_active_when_the_reference_asks_for_too_much_roll(model):
+    program = CollocationProgram(model, ControllerConfig())
+    lower, upper = model.lengths_min, model.lengths_max
+
+    def active(solution):
+        u = solution.commands[1:]
+        return int(np.sum(np.isclose(u, lower, atol=1e-8, rtol=0) | np.isclose(u, upper, atol=1e-8, rtol=0)))
+
+    modest = program.solve(_state(), 0.0, [math.radians(0.2), PITCH_REF])
+    extreme = program.solve(_state(), 0.0, [math.radians(80.0), PITCH_REF])
+    assert modest.success and extreme.success
+    assert active(modest) == 0
+    assert active(extreme) >= 4
+    duals = extreme.result.GetDualSolution(program.command_strokes)
+    assert np.count_nonzero(np.abs(duals) > 1e-9) >= 4
+    assert extreme.states[-1, 12] < math.radians(80.0)
+
+
+def test_snopt_and_ipopt_reach_the_same_optimum(model):
+    config = _tight(ControllerConfig())
+    y0 = _state(0.05, PITCH_REF + 0.02, (0.4, -0.2, 0.1))
+    reference = [math.radians(15.0), PITCH_REF]
+    snopt = CollocationProgram(model, config, "snopt").solve(y0, 0.4, reference)
+    ipopt = CollocationProgram(model, config, "ipopt").solve(y0, 0.4, reference)
+    assert snopt.success and ipopt.success
+    assert ipopt.cost == pytest.approx(snopt.cost, rel=1e-5)
+    assert ipopt.horizon == pytest.approx(snopt.horizon, abs=1e-6)
+    np.testing.assert_allclose(ipopt.commands, snopt.commands, atol=2e-6)
+    np.testing.assert_allclose(ipopt.states[:, 12:], snopt.states[:, 12:], atol=1e-5)
+
+
+def test_hand_built_program_agrees_with_drakes_direct_collocation(model):
+    config = _tight(ControllerConfig())
+    y0 = _state(0.05, PITCH_REF, (0.5, 0.0, 0.0))
+    reference = [math.radians(15.0), PITCH_REF]
+    hand = CollocationProgram(model, config).solve(y0, 0.3, reference)
+    dircol = solve_direct_collocation(model, config, y0, 0.3, reference)
+    assert hand.success and dircol.success
+    assert dircol.cost == pytest.approx(hand.cost, rel=1e-5)
+    assert dircol.horizon == pytest.approx(hand.horizon, abs=1e-6)
+    np.testing.assert_allclose(dircol.commands, hand.commands, atol=2e-6)
+    np.testing.assert_allclose(dircol.states, hand.states, atol=1e-5)
+
+
+# ---------------------------------------------------------------- the LeafSystem
+
+def _closed_loop(model, config, reference, duration, x0=None):
+    """The controller on the prediction model alone (no plant) at its 200 Hz update."""
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(PredictionSystem(model))
+    controller = builder.AddSystem(CollocationController(model, config))
+    body = np.zeros((6, 18))
+    body[0, 12] = body[1, 13] = 1.0
+    body[3:6, 14:17] = np.eye(3)
+    regulators = np.hstack([np.eye(12), np.zeros((12, 6))])
+    crank = np.zeros((1, 18))
+    crank[0, 17] = 1.0
+    for gain, port in ((body, controller.body_state_input), (regulators, controller.regulator_state_input),
+                       (crank, controller.crank_angle_input)):
+        system = builder.AddSystem(MatrixGain(gain))
+        builder.Connect(plant.get_output_port(0), system.get_input_port())
+        builder.Connect(system.get_output_port(), port)
+    source = builder.AddSystem(ConstantVectorSource(np.asarray(reference, dtype=float)))
+    builder.Connect(source.get_output_port(), controller.reference_input)
+    builder.Connect(controller.command_output, plant.get_input_port(0))
+    state_log = LogVectorOutput(plant.get_output_port(0), builder, config.period)
+    stats_log = LogVectorOutput(controller.statistics_output, builder, config.period)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    if x0 is None:
+        x0 = np.concatenate([_state(), [model.crank_angle_initial]])
+    plant.GetMyMutableContextFromRoot(context).SetContinuousState(x0)
+    simulator.AdvanceTo(duration)
+    state = state_log.FindLog(context)
+    return state.sample_times(), state.data(), stats_log.FindLog(context).data()
+
+
+def test_closed_loop_roll_step_on_the_identified_model():
+    """A 15° roll step on the identified prediction model (no plant), controller at 200 Hz."""
+    identified = PredictionModel.load()
+    config = ControllerConfig()
+    times, data, stats = _closed_loop(identified, config, [math.radians(15.0), PITCH_REF], 0.6)
+    roll, pitch = np.degrees(data[12]), np.degrees(data[13])
+    late = times >= 0.5
+    print(f"roll at 0.5..0.6 s: {roll[late].min():.2f}..{roll[late].max():.2f} deg; "
+          f"pitch {pitch[late].min():.2f}..{pitch[late].max():.2f} deg; failures {stats[5, -1]:.0f}/{stats[4, -1]:.0f}")
+    assert np.all(np.abs(roll[late] - 15.0) < 1.0)
+    assert np.all(np.abs(pitch[late] + 10.0) < 2.0)
+
+
+def test_a_forced_solver_failure_holds_the_last_command_and_is_counted(model):
+    from aerobat_drake.controller import _solver_options
+
+    controller = CollocationController(model, ControllerConfig())
+    context = controller.CreateDefaultContext()
+    controller.body_state_input.FixValue(context, [0.05, PITCH_REF, 0.0, 0.3, 0.0, 0.0])
+    controller.regulator_state_input.FixValue(context, np.concatenate([LENGTHS_NOMINAL, np.zeros(6)]))
+    controller.reference_input.FixValue(context, [math.radians(15.0), PITCH_REF])
+    update = controller.EvalUniquePeriodicDiscreteUpdate(context)
+    context.SetDiscreteState(update)
+    command = controller.command_output.Eval(context).copy()
+    stats = dict(zip(STATISTICS, controller.statistics_output.Eval(context)))
+    assert stats["success"] == 1.0 and stats["solves"] == 1 and stats["failures"] == 0
+    assert np.abs(command - LENGTHS_NOMINAL).max() > 1e-5  # it did act
+
+    starved = ControllerConfig(snopt_int_options={"Major iterations limit": 1, "Verify level": -1})
+    controller.program.options = _solver_options(starved)
+    controller.reference_input.FixValue(context, [math.radians(-30.0), PITCH_REF])
+    context.SetDiscreteState(controller.EvalUniquePeriodicDiscreteUpdate(context))
+    stats = dict(zip(STATISTICS, controller.statistics_output.Eval(context)))
+    assert stats["success"] == 0.0 and stats["solves"] == 2 and stats["failures"] == 1
+    assert stats["status"] != 1
+    np.testing.assert_array_equal(controller.command_output.Eval(context), command)
+
+    controller.body_state_input.FixValue(context, [np.nan, PITCH_REF, 0.0, 0.0, 0.0, 0.0])
+    context.SetDiscreteState(controller.EvalUniquePeriodicDiscreteUpdate(context))
+    stats = dict(zip(STATISTICS, controller.statistics_output.Eval(context)))
+    assert stats["failures"] == 2 and stats["solves"] == 3
+    np.testing.assert_array_equal(controller.command_output.Eval(context), command)
+
+
+def test_everything_that_evolves_is_in_the_context(model):
+    controller = CollocationController(model, ControllerConfig())
+    context = controller.CreateDefaultContext()
+    np.testing.assert_array_equal(controller.command_output.Eval(context), model.lengths_nominal)
+    controller.body_state_input.FixValue(context, [0.0, PITCH_REF, 0.0, 0.2, 0.0, 0.0])
+    controller.regulator_state_input.FixValue(context, np.concatenate([LENGTHS_NOMINAL, np.zeros(6)]))
+    controller.reference_input.FixValue(context, [math.radians(10.0), PITCH_REF])
+    clone = context.Clone()
+    first = controller.EvalUniquePeriodicDiscreteUpdate(context)
+    context.SetDiscreteState(first)
+    second = controller.EvalUniquePeriodicDiscreteUpdate(context)  # warm-started from `first`
+    from_clone = controller.EvalUniquePeriodicDiscreteUpdate(clone)
+    for group in range(first.num_groups()):
+        np.testing.assert_allclose(from_clone.get_vector(group).value()[:], first.get_vector(group).value()[:],
+                                   atol=0 if group != 2 else np.inf)  # group 2 holds wall times
+    np.testing.assert_allclose(from_clone.get_vector(0).value(), first.get_vector(0).value(), atol=1e-15)
+    assert second.get_vector(1).value()[-1] == 1.0  # a valid warm start was stored
+    assert not controller.HasDirectFeedthrough(controller.command_output.get_index())
+    for i in range(controller.num_input_ports()):
+        for o in range(controller.num_output_ports()):
+            assert not controller.HasDirectFeedthrough(i, o)
+
+
+def test_config_loads_from_yaml_and_names_bad_fields():
+    config = load_typed(ControllerConfig, data="period: 0.004\nsolver: ipopt\nhorizon_bounds: [0.01, 0.03]\n",
+                        path="controller")
+    assert config.period == 0.004 and config.solver == "ipopt"
+    for text, field in (("solver: fmincon\n", "controller.solver"),
+                        ("horizon_bounds: [0.05, 0.02]\n", "controller.horizon_bounds"),
+                        ("weights: [1, 1, 1]\n", "controller.weights"),
+                        ("period: -0.005\n", "controller.period"),
+                        ("knots: 2\n", "controller.knots"),
+                        ("weight: [1]\n", "controller.weight")):
+        with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+            load_typed(ControllerConfig, data=text, path="controller")
