@@ -10,7 +10,8 @@ e_s along the span, e_n the wing normal; all fixed in the strip's body):
 
 * air-relative velocity v = v_WQ − v_wind, its components u_c = v·e_c and u_n = v·e_n (the spanwise
   component is dropped, strip theory); speed U = √(u_c² + u_n²); angle of attack α = atan2(−u_n, u_c) in
-  (−π, π] (α > 0: the air comes from the e_n side... i.e. from below on a level wing moving forward).
+  (−π, π] (α > 0: the air meets the wing from its −e_n side, i.e. from below on a level wing moving
+  forward).
 * flow from the trailing edge (|α| > π/2) is treated as a reversed flat membrane: the force laws use
   α_w = α − π·round(α/π) ∈ [−π/2, π/2] (the membrane is fore-aft symmetric in this model), so that
   reversing the air-relative velocity reverses the whole force.
@@ -58,9 +59,11 @@ point lies a chordwise distance `quarter_chord_aft` behind the wing plane (x = �
 x, span e_s along the bone (outward), normal e_n the in-plane perpendicular (up on a level wing, on both
 wings). Frames as in plant.py: link frame L at the pivot, p_LQ = (x, s·a, b) for link-planar (a, b).
 
+High-α default [A]: "flat_plate" with cl_max = π (the linear model at small α, bounded beyond).
+scripts/flight_envelope.py compares the choices over forward speed and pitch for the nominal gait.
+
 Air density: default 1.225 kg/m³ (sea level); the Aerobat group's models used 1.0.
 """
-
 
 import dataclasses
 import math
@@ -81,6 +84,7 @@ from aerobat_drake.config import (ConfigError, check_choice, check_length, check
                                   check_range, validate)
 from aerobat_drake.kinematics import (NOMINAL_REGULATOR_LENGTHS, REFERENCE_CRANK_ANGLE, ArmwingGeometry,
                                       armwing_rates, sweep_crank_cycle)
+from aerobat_drake.model_file import SIDES, ModelConfig
 
 _MM = 1e-3
 _DEG = math.pi / 180.0
@@ -89,9 +93,6 @@ HIGH_ALPHA_MODELS = ("linear", "limited", "flat_plate", "fitted")
 """Choices of `AeroConfig.high_alpha_model`; see the module docstring."""
 
 _AppliedForce = ExternallyAppliedSpatialForce_[float]
-
-SIDES = (("left", 1.0), ("right", -1.0))
-"""Wing sides and their mirror signs s."""
 
 
 @dataclasses.dataclass
@@ -168,8 +169,9 @@ class AeroConfig:
     scripts/flight_envelope.py compares the choices."""
     cl_max: float = math.pi
     """Amplitude of "flat_plate" and largest lift coefficient of "limited". Default a0/2 = π: the attached-
-    flow flat plate C_N = 2π sin α, C_L = C_N cos α = π sin 2α, slope 2π at small α; the lifting line at
-    AR ≈ 3.6 brings its 3-D peak to about 2, near the 1.8 of the group's revolving-wing fit [A]."""
+    flow flat plate C_N = 2π sin α, C_L = C_N cos α = π sin 2α, slope 2π at small α; with the lifting line
+    the extended robot wing (AR 3.6) then peaks at C_L ≈ 1.84 at 45°, the peak (1.8) of the group's
+    revolving-wing fit [A]."""
     lift_fit: list[float] = dataclasses.field(default_factory=lambda: [0.225, 1.58, 2.13, -7.2])
     """(k0, k1, k2, k3_deg) of the fitted lift C_L = k0 + k1 sin(k2·α_deg + k3_deg), 0 ≤ α ≤ 90°."""
     drag_fit: list[float] = dataclasses.field(default_factory=lambda: [1.92, 1.55, 2.04, -9.82])
@@ -685,12 +687,18 @@ class PrescribedBodyMotion(LeafSystem):
             "prescribed motion", ValueProducer(allocate=Value[object](None).Clone,
                                                calc=lambda c, v: v.set_value(tuple(motion(c.get_time())))),
             {self.time_ticket()})
-        self.DeclareAbstractOutputPort("body_poses", lambda: AbstractValue.Make([RigidTransform()]),
-                                       lambda c, o: o.set_value(list(self._cache.Eval(c)[0])),
-                                       {self._cache.ticket()})
-        self.DeclareAbstractOutputPort("body_spatial_velocities", lambda: AbstractValue.Make([SpatialVelocity()]),
-                                       lambda c, o: o.set_value(list(self._cache.Eval(c)[1])),
-                                       {self._cache.ticket()})
+        self._poses = self.DeclareAbstractOutputPort(
+            "body_poses", lambda: AbstractValue.Make([RigidTransform()]),
+            lambda c, o: o.set_value(list(self._cache.Eval(c)[0])), {self._cache.ticket()})
+        self._velocities = self.DeclareAbstractOutputPort(
+            "body_spatial_velocities", lambda: AbstractValue.Make([SpatialVelocity()]),
+            lambda c, o: o.set_value(list(self._cache.Eval(c)[1])), {self._cache.ticket()})
+
+    def get_body_poses_output_port(self):
+        return self._poses
+
+    def get_body_spatial_velocities_output_port(self):
+        return self._velocities
 
 
 def steady_translation(X_WA: RigidTransform, v_WA) -> Callable[[float], tuple[list, list]]:
@@ -713,12 +721,13 @@ class PrescribedFlapping:
     `samples` crank angles per turn and interpolated linearly (exact at the sample times
     `sample_times`). The body moves at the constant spatial velocity V_WB (in W) from the pose X_WB0.
     Frames as in plant.py: humerus frame H at P5 with R_BH = RotX(s·θ5), radius frame R at P6 with
-    R_BR = RotX(s·θ6), both wing planes at body x = wing_plane_x. Masses and CoMs are the reference's.
+    R_BR = RotX(s·θ6), both wing planes at body x = model.wing_plane_x. Masses from `model` (the small
+    links lumped into the body), CoMs the reference's.
     """
 
     def __init__(self, X_WB0: RigidTransform = RigidTransform(), V_WB: SpatialVelocity | None = None,
                  frequency: float = 10.0, left_lengths=None, right_lengths=None, samples: int = 720,
-                 wing_plane_x: float = -0.042, geometry: ArmwingGeometry = ArmwingGeometry()):
+                 model: ModelConfig = ModelConfig(), geometry: ArmwingGeometry = ArmwingGeometry()):
         check_positive("frequency", frequency)
         self.period = 1.0 / frequency
         self.sample_times = self.period * np.arange(samples) / samples
@@ -731,12 +740,12 @@ class PrescribedFlapping:
             angles = np.array([[p.humerus, p.radius] for p in poses])
             self._tables.append(np.hstack([angles, rates]))  # (samples, 4): θ5, θ6, θ̇5, θ̇6
         self._geometry = geometry
-        self._x_w = wing_plane_x
+        self._x_w = model.wing_plane_x
         self.X_WB0 = X_WB0
         self.V_WB = V_WB if V_WB is not None else SpatialVelocity(np.zeros(3), np.zeros(3))
         self.mass_model = MassModel(
             ROBOT_BODY_INDEX["body"], tuple(ROBOT_BODY_INDEX.values()),
-            np.array([12.84e-3, 1.705e-3, 3.711e-3, 1.705e-3, 3.711e-3]),
+            np.array([model.body_mass] + [model.humerus_mass, model.radius_mass] * 2),
             np.array([[0.0, 0.0, 0.0]] + [[0.0, s * a, b] for _, s in SIDES
                                            for a, b in ((23.447 * _MM, 5.796 * _MM), (45.0 * _MM, 0.0))]))
 

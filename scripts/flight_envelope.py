@@ -13,8 +13,8 @@ periodic initial state from the monodromy matrix), then the forces are averaged 
 
     python scripts/flight_envelope.py [--output flight_envelope.json] [--samples 400]
 
-Prints one table per model and the conditions with thrust >= 0 and lift >= weight; writes all the
-numbers as JSON (atomically).
+Prints one table per model and the conditions with thrust >= 0 and lift >= weight (and those with
+thrust >= 0 and 0.9 <= lift/weight < 1); writes all the numbers as JSON (atomically).
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from pydrake.multibody.math import SpatialVelocity
 
 from aerobat_drake.aero import (ROBOT_BODY_INDEX, AeroConfig, IndicialAero, PrescribedFlapping,
                                 robot_strip_geometry)
+from aerobat_drake.model_file import ModelConfig
 
 GRAVITY = 9.81
 SPEEDS = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
@@ -89,7 +90,7 @@ def cycle_average(config: AeroConfig, speed: float, pitch_up_deg: float, motion:
         alphas.append(aero.get_strip_output_port("strip_angle_of_attack").Eval(context))
         xi = phi @ xi + gamma
     forces, moments = np.array(forces), np.array(moments)
-    weight = 23.67e-3 * GRAVITY
+    weight = ModelConfig().total_mass * GRAVITY
     return {
         "speed": speed, "pitch_up_deg": pitch_up_deg,
         "thrust_N": float(forces[:, 0].mean()),
@@ -117,18 +118,22 @@ def main() -> None:
     parser.add_argument("--output", default="flight_envelope.json", help="JSON file to write")
     parser.add_argument("--samples", type=int, default=400, help="gait samples per flap cycle")
     parser.add_argument("--models", nargs="*", default=list(MODELS), choices=list(MODELS))
+    parser.add_argument("--wing-plane-x", type=float, default=-0.042,
+                        help="body x of the wing planes, m (sets the pitch moment, not the forces)")
     args = parser.parse_args()
-    weight = 23.67e-3 * GRAVITY
+    weight = ModelConfig().total_mass * GRAVITY
     results = {"weight_N": weight, "air_density": 1.225, "frequency_Hz": 10.0, "samples": args.samples,
+               "wing_plane_x": args.wing_plane_x,
                "speeds": SPEEDS, "pitches_up_deg": PITCHES_DEG, "models": {}}
-    motion = PrescribedFlapping(samples=args.samples)
+    motion = PrescribedFlapping(samples=args.samples, model=ModelConfig(wing_plane_x=args.wing_plane_x))
     for name in args.models:
         config = MODELS[name]
         start = time.perf_counter()
         rows = [cycle_average(config, u, p, motion) for u in SPEEDS for p in PITCHES_DEG]
         feasible = [r for r in rows if r["thrust_N"] >= 0.0 and r["lift_over_weight"] >= 1.0]
+        nearly = [r for r in rows if r["thrust_N"] >= 0.0 and 0.9 <= r["lift_over_weight"] < 1.0]
         results["models"][name] = {"config": dataclasses.asdict(config) | {"strips": "default"},
-                                   "rows": rows, "feasible": feasible}
+                                   "rows": rows, "feasible": feasible, "thrust_with_lift_over_0.9_weight": nearly}
         print(f"\n=== {name}  ({time.perf_counter() - start:.1f} s)")
         print(" thrust along the flight path, mN (negative = net drag); columns: pitch nose-up, deg")
         print(_table(rows, "thrust_N", 1e3, "8.1f"))
@@ -146,6 +151,10 @@ def main() -> None:
                   f"U {best['speed']}, pitch {best['pitch_up_deg']:+.0f}°, T {best['thrust_N'] * 1e3:+.1f} mN")
         else:
             print(" no condition has lift >= weight")
+        if nearly:
+            print(" thrust >= 0 with 0.9 <= lift/weight < 1 at: " + ", ".join(
+                f"(U {r['speed']}, pitch {r['pitch_up_deg']:+.0f}°: T {r['thrust_N'] * 1e3:+.1f} mN, "
+                f"L/W {r['lift_over_weight']:.2f})" for r in nearly))
     directory = os.path.dirname(os.path.abspath(args.output))
     with tempfile.NamedTemporaryFile("w", dir=directory, delete=False, suffix=".tmp") as f:
         json.dump(results, f, indent=1)
