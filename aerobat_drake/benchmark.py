@@ -132,3 +132,74 @@ def aero_simulation_overhead(duration: float = 0.2) -> dict:
     result["aero_added_wall_per_sim_s"] = (result["flapping_wall_per_sim_s_with_aero"]
                                            - result["flapping_wall_per_sim_s_without_aero"])
     return result
+
+
+def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=None) -> dict:
+    """Collocation-controller solve times on one sequence of problems (ms): p50, p95, p99, max and the
+    mean evaluation count for the hand-built program with SNOPT (the closed loop that makes the
+    sequence: a 15° roll step at 0.05 s on the identified prediction model, 200 Hz, warm-started from
+    the shifted previous solution), the same problems with IPOPT, and Drake's DirectCollocation with
+    SNOPT on every `dircol_every`-th problem (same initial guesses), plus SNOPT's failures."""
+    import math
+
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from aerobat_drake.controller import CollocationProgram, CollocationSolution, ControllerConfig, solve_direct_collocation
+    from aerobat_drake.prediction import DEFAULT_MODEL_FILE, NUM_REGULATORS, NUM_STATES, PredictionModel
+
+    model = PredictionModel.load(model_file or DEFAULT_MODEL_FILE)
+    config = ControllerConfig()
+    n = config.knots
+    snopt = CollocationProgram(model, config, "snopt")
+    y = np.concatenate([model.lengths_nominal, np.zeros(6), [0.0, math.radians(-10.0)], np.zeros(3)])
+    phase = model.crank_angle_initial
+    command, previous, previous_phase = model.lengths_nominal.copy(), None, None
+    problems, snopt_times, snopt_evals, failures = [], [], [], 0
+    for k in range(ticks):
+        t = k * config.period
+        reference = np.radians([15.0 if t >= 0.05 else 0.0, -10.0])
+        guess = (snopt.constant_guess(y) if previous is None
+                 else snopt.shifted_guess(previous, config.period, y, previous_phase))
+        problems.append((y.copy(), phase, reference, guess))
+        solution = snopt.solve(y, phase, reference, guess=guess)
+        snopt_times.append(solution.wall_time)
+        snopt_evals.append(solution.evaluations)
+        if solution.success:
+            command, previous, previous_phase = solution.commands[0], solution.decision_vector, phase
+        else:
+            failures += 1
+
+        def rhs(_, s, u=command):
+            return np.append(model.derivatives(s[None, :NUM_STATES], u[None], [s[NUM_STATES]])[0], model.phase_rate)
+
+        end = solve_ivp(rhs, (0.0, config.period), np.append(y, phase), rtol=1e-8, atol=1e-10).y[:, -1]
+        y, phase = end[:NUM_STATES], end[NUM_STATES]
+
+    ipopt = CollocationProgram(model, config, "ipopt")
+    ipopt_times, ipopt_evals = [], []
+    for y0, phase0, reference, guess in problems:
+        solution = ipopt.solve(y0, phase0, reference, guess=guess)
+        ipopt_times.append(solution.wall_time)
+        ipopt_evals.append(solution.evaluations)
+    dircol_times = []
+    for y0, phase0, reference, guess in problems[::dircol_every]:
+        states = guess[:NUM_STATES * n].reshape(n, NUM_STATES)
+        commands = guess[NUM_STATES * n:(NUM_STATES + NUM_REGULATORS) * n].reshape(n, NUM_REGULATORS)
+        start = CollocationSolution(states, commands, float(guess[-1]), True, 0, 0.0, 0.0, 0, "guess")
+        dircol_times.append(solve_direct_collocation(model, config, y0, phase0, reference, guess=start).wall_time)
+
+    def summary(prefix, times, evals=None):
+        ms = 1e3 * np.asarray(times)
+        out = {f"{prefix}_p50_ms": float(np.percentile(ms, 50)), f"{prefix}_p95_ms": float(np.percentile(ms, 95)),
+               f"{prefix}_p99_ms": float(np.percentile(ms, 99)), f"{prefix}_max_ms": float(ms.max()),
+               f"{prefix}_solves": len(ms)}
+        if evals is not None:
+            out[f"{prefix}_mean_evaluations"] = float(np.mean(evals))
+        return out
+
+    result = {"controller_final_roll_deg": float(np.degrees(y[12])), "snopt_failures": failures}
+    result.update(summary("snopt", snopt_times, snopt_evals))
+    result.update(summary("ipopt", ipopt_times, ipopt_evals))
+    result.update(summary("dircol", dircol_times))
+    return result

@@ -30,7 +30,6 @@ command, counts the failure and logs it; the simulation never stops because of t
 :func:`aerobat_drake.prediction.PredictionSystem_` (the reference for tests and the benchmark baseline).
 """
 
-from __future__ import annotations
 
 import dataclasses
 import logging

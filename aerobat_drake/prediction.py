@@ -22,14 +22,18 @@ F has three parts:
 
 The moment map is a phase-dependent linearisation of the moment about the CoM, expressed in B:
 
-    M(φ, x) = Σ_k b_k(φ) · C_k · ψ(x),   ψ = [1, x, d², d³],   x = [d = L − L_nom (6), L̇ (6), ω_B (3), v_B − v_B0 (3)]
+    M(φ, x) = Σ_k b_k(φ) · C_k · ψ(x),   x = [d = L − L_nom (6), L̇ (6), ω_B (3), v_B − v_B0 (3)],
+    ψ(x) = [1, N_j,i(d_j) for each regulator j and level i ≠ 0, d_i d_j for the 3 pairs of each wing,
+            L̇, ω_B, v_B − v_B0]
 
 with b(φ) = [1, cos φ, sin φ, …, cos Kφ, sin Kφ] a truncated Fourier basis of K harmonics in the crank
 angle, and v_B the body's velocity relative to the air, expressed in B (m/s), v_B0 the identification's
-trim value. The lengths enter with their squares and cubes (elementwise) because the moment saturates
-over the strokes (L3b, whose nominal value sits 0.8 mm above its lower limit, most of all); the other
-inputs enter linearly and no products of two inputs are modelled. The coefficients C_k (3 × 31 each)
-are fitted by least squares (:func:`fit_moment_map`) to
+trim value. Each regulator length enters through N_j,i, the natural cubic cardinal splines on levels
+d_j,i spanning its stroke (N_j,i(d_j,l) = δ_il), because the moment is far from linear over the strokes
+(it saturates; L3b's nominal value sits 0.8 mm above its lower limit); the other inputs enter linearly,
+and the only products of two inputs are those of the regulators of one wing (the three regulators of a
+wing interact in their linkage). The coefficients C_k (3 × F each) are fitted by least
+squares (:func:`fit_moment_map`) to
 moments sampled from the project's full model by ``scripts/identify_prediction_model.py``, which writes
 them, with the inertia, the nominal lengths and the fit residuals, to a versioned JSON file
 (``models/prediction_model.json``). Nothing in it is hand-tuned; the number of harmonics and the sampling
@@ -53,8 +57,6 @@ NUM_REGULATORS = 6
 NUM_STATES = 17
 NUM_MOMENT_INPUTS = 18
 """Entries of x in the moment map: L − L_nom (6), L̇ (6), ω_B (3), v_B − v_B0 (3)."""
-NUM_FEATURES = 1 + NUM_MOMENT_INPUTS + 12
-"""Features of the moment map: [1, x (18), d² (6), d³ (6)] with d = L − L_nom."""
 
 LENGTHS = slice(0, 6)
 RATES = slice(6, 12)
@@ -101,22 +103,92 @@ def fourier_basis_derivative(phase, harmonics: int) -> np.ndarray:
     return derivative
 
 
+WING_PAIRS = ((0, 1), (0, 2), (1, 2), (3, 4), (3, 5), (4, 5))
+"""Pairs (i, j) of regulators of one wing whose product d_i d_j is a feature of the moment map."""
+_PAIR_I = np.array([i for i, _ in WING_PAIRS])
+_PAIR_J = np.array([j for _, j in WING_PAIRS])
+
+
+@dataclasses.dataclass(frozen=True)
+class LengthSplines:
+    """Cardinal natural cubic splines N_j,i in d_j = L_j − L_nom,j, one family per regulator.
+
+    `levels[j]` are the sorted levels of regulator j (m), one of them 0; a feature per level i ≠ 0, so
+    that Σ_i c_i N_j,i(d_j) is the spline through (d_j,i, c_i) with the value 0 at d_j = 0. Outside the
+    levels the end cubics extrapolate.
+    """
+
+    levels: tuple
+
+    def __post_init__(self):
+        from scipy.interpolate import CubicSpline
+
+        levels = tuple(np.asarray(lv, dtype=float) for lv in self.levels)
+        if len(levels) != NUM_REGULATORS:
+            raise ValueError(f"length spline levels must be given for the {NUM_REGULATORS} regulators")
+        owner, pieces = [], []
+        for j, lv in enumerate(levels):
+            if lv.ndim != 1 or lv.size < 3 or np.any(np.diff(lv) <= 0) or not np.any(lv == 0.0):
+                raise ValueError(f"length spline levels of regulator {j} must be >= 3 increasing values "
+                                 f"including 0, got {lv.tolist()}")
+            zero = int(np.flatnonzero(lv == 0.0)[0])
+            for i in range(lv.size):
+                if i != zero:
+                    owner.append(j)
+                    pieces.append(CubicSpline(lv, np.eye(lv.size)[i], bc_type="natural").c)  # (4, m − 1)
+        object.__setattr__(self, "levels", levels)
+        object.__setattr__(self, "owner", np.array(owner))
+        object.__setattr__(self, "_pieces", pieces)
+
+    @property
+    def count(self) -> int:
+        """The number of features."""
+        return self.owner.size
+
+    def evaluate(self, d) -> tuple[np.ndarray, np.ndarray]:
+        """(N_j,i(d_j), dN_j,i/dd_j) for a batch d (N, 6): both (N, count)."""
+        d = np.atleast_2d(d)
+        values = np.empty((d.shape[0], self.count))
+        slopes = np.empty_like(values)
+        for f, (j, c) in enumerate(zip(self.owner, self._pieces)):
+            lv = self.levels[j]
+            k = np.clip(np.searchsorted(lv, d[:, j]) - 1, 0, lv.size - 2)
+            t = d[:, j] - lv[k]
+            a3, a2, a1, a0 = c[0, k], c[1, k], c[2, k], c[3, k]
+            values[:, f] = ((a3 * t + a2) * t + a1) * t + a0
+            slopes[:, f] = (3 * a3 * t + 2 * a2) * t + a1
+        return values, slopes
+
+    def evaluate_generic(self, d) -> np.ndarray:
+        """N_j,i(d_j) for one d (6) of float or AutoDiffXd (the interval is chosen from the value)."""
+        out = []
+        for j, c in zip(self.owner, self._pieces):
+            lv = self.levels[j]
+            value = d[j].value() if hasattr(d[j], "value") else float(d[j])
+            k = int(np.clip(np.searchsorted(lv, value) - 1, 0, lv.size - 2))
+            t = d[j] - lv[k]
+            out.append(((c[0, k] * t + c[1, k]) * t + c[2, k]) * t + c[3, k])
+        return np.array(out)
+
+
 @dataclasses.dataclass(frozen=True)
 class MomentMap:
     """M(φ, x) = Σ_k b_k(φ) C_k ψ(x): moment about the robot CoM in B (N·m).
 
-    `coefficients` has shape (2K+1, 3, NUM_FEATURES) for ψ = [1, x, d², d³]: column 0 is M0(φ), then the
-    gains on x = [d = L − L_nom, L̇, ω_B, v_B − v_B0] (N·m per m, per m/s, per rad/s, per m/s), then on
-    d² (N·m/m²) and d³ (N·m/m³).
+    ψ = [1, N (the `splines` features of d = L − L_nom), d_i d_j (:data:`WING_PAIRS`), L̇ (6), ω_B (3),
+    v_B − v_B0 (3)]; `coefficients` has shape (2K+1, 3, num_features): column 0 is M0(φ), then the
+    moments at the spline levels (N·m), the pair gains (N·m/m²), then the gains on L̇, ω_B and v_B
+    (N·m per m/s, per rad/s, per m/s).
     """
 
     coefficients: np.ndarray
+    splines: LengthSplines
 
     def __post_init__(self):
         c = np.asarray(self.coefficients, dtype=float)
-        if c.ndim != 3 or c.shape[0] % 2 != 1 or c.shape[1:] != (3, NUM_FEATURES):
-            raise ValueError(f"moment map coefficients must have shape (2K+1, 3, {NUM_FEATURES}), "
-                             f"got {c.shape}")
+        nf = 1 + self.splines.count + len(WING_PAIRS) + 12
+        if c.ndim != 3 or c.shape[0] % 2 != 1 or c.shape[1:] != (3, nf):
+            raise ValueError(f"moment map coefficients must have shape (2K+1, 3, {nf}), got {c.shape}")
         if not np.all(np.isfinite(c)):
             raise ValueError("moment map coefficients must be finite")
         object.__setattr__(self, "coefficients", c)
@@ -127,38 +199,44 @@ class MomentMap:
         """K, the number of harmonics of the crank angle."""
         return (self.coefficients.shape[0] - 1) // 2
 
+    @property
+    def num_features(self) -> int:
+        return self.coefficients.shape[2]
+
     def matrices(self, phase) -> np.ndarray:
-        """Σ_k b_k(φ) C_k for each φ: shape (N, 3, NUM_FEATURES)."""
+        """Σ_k b_k(φ) C_k for each φ: shape (N, 3, num_features)."""
         basis = fourier_basis(phase, self.harmonics)
-        return (basis @ self._flat).reshape(-1, 3, NUM_FEATURES)
+        return (basis @ self._flat).reshape(-1, 3, self.num_features)
 
     def matrices_derivative(self, phase) -> np.ndarray:
-        """Σ_k b_k'(φ) C_k for each φ: shape (N, 3, NUM_FEATURES)."""
+        """Σ_k b_k'(φ) C_k for each φ: shape (N, 3, num_features)."""
         basis = fourier_basis_derivative(phase, self.harmonics)
-        return (basis @ self._flat).reshape(-1, 3, NUM_FEATURES)
+        return (basis @ self._flat).reshape(-1, 3, self.num_features)
+
+    def features(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """(ψ(x), dN/dd_j) for a batch x (N, 18): (N, num_features) and (N, splines.count)."""
+        x = np.atleast_2d(x)
+        values, slopes = self.splines.evaluate(x[:, 0:6])
+        pairs = x[:, _PAIR_I] * x[:, _PAIR_J]
+        return np.column_stack([np.ones(x.shape[0]), values, pairs, x[:, 6:18]]), slopes
 
     def moment(self, phase, x) -> np.ndarray:
         """M for each (φ, x): x of shape (N, 18), result (N, 3)."""
-        return np.einsum("nij,nj->ni", self.matrices(phase), features(np.atleast_2d(x)))
+        return np.einsum("nij,nj->ni", self.matrices(phase), self.features(x)[0])
 
     def moment_generic(self, phase, x):
-        """M for one (φ, x) with any scalar type (float, AutoDiffXd, Expression): a length-3 array."""
+        """M for one (φ, x) with float or AutoDiffXd scalars: a length-3 array."""
         k = np.arange(1, self.harmonics + 1)
         basis = np.concatenate([[1.0], np.ravel(np.column_stack([np.cos(k * phase), np.sin(k * phase)]))])
         m = np.tensordot(basis, self.coefficients, axes=(0, 0))
         x = np.asarray(x)
-        d = x[0:6]
-        return m[:, 0] + m[:, 1:19] @ x + m[:, 19:25] @ (d * d) + m[:, 25:31] @ (d * d * d)
+        nl, npair = self.splines.count, len(WING_PAIRS)
+        pairs = np.array([x[i] * x[j] for i, j in WING_PAIRS])
+        return (m[:, 0] + m[:, 1:1 + nl] @ self.splines.evaluate_generic(x[0:6]) + m[:, 1 + nl:1 + nl + npair] @ pairs
+                + m[:, 1 + nl + npair:] @ x[6:18])
 
 
-def features(x) -> np.ndarray:
-    """ψ(x) = [1, x, d², d³] for a batch x (N, 18): shape (N, NUM_FEATURES)."""
-    x = np.atleast_2d(x)
-    d = x[:, 0:6]
-    return np.column_stack([np.ones(x.shape[0]), x, d * d, d * d * d])
-
-
-def fit_moment_map(phase, x, moment, harmonics: int) -> tuple[MomentMap, dict]:
+def fit_moment_map(phase, x, moment, harmonics: int, splines: LengthSplines) -> tuple[MomentMap, dict]:
     """Least-squares fit of a :class:`MomentMap` to sampled moments.
 
     Args:
@@ -166,6 +244,7 @@ def fit_moment_map(phase, x, moment, harmonics: int) -> tuple[MomentMap, dict]:
         x: (N, 18) moment-map inputs [L − L_nom, L̇, ω_B, v_B − v_B0].
         moment: (N, 3) moment about the CoM in B, N·m.
         harmonics: K.
+        splines: the length features (their levels are best among the sampled lengths).
 
     Returns:
         The map and fit statistics: rms residual and rms moment per axis (N·m), the design matrix's rank
@@ -178,14 +257,16 @@ def fit_moment_map(phase, x, moment, harmonics: int) -> tuple[MomentMap, dict]:
     if x.shape != (n, NUM_MOMENT_INPUTS) or moment.shape != (n, 3):
         raise ValueError(f"need phase (N,), x (N, {NUM_MOMENT_INPUTS}), moment (N, 3); got "
                          f"{phase.shape}, {x.shape}, {moment.shape}")
-    regressors = features(x)
+    probe = MomentMap(np.zeros((1, 3, 13 + splines.count + len(WING_PAIRS))), splines)
+    regressors = probe.features(x)[0]
+    nf = regressors.shape[1]
     basis = fourier_basis(phase, harmonics)
     design = (basis[:, :, None] * regressors[:, None, :]).reshape(n, -1)
     scale = np.linalg.norm(design, axis=0)
     scale[scale == 0] = 1.0
     solution, _, rank, singular = np.linalg.lstsq(design / scale, moment, rcond=None)
     solution = solution / scale[:, None]
-    coefficients = solution.reshape(2 * harmonics + 1, NUM_FEATURES, 3).transpose(0, 2, 1)
+    coefficients = solution.reshape(2 * harmonics + 1, nf, 3).transpose(0, 2, 1)
     residual = moment - design @ solution
     stats = {
         "samples": int(n),
@@ -196,7 +277,7 @@ def fit_moment_map(phase, x, moment, harmonics: int) -> tuple[MomentMap, dict]:
         "rms_residual_Nm": np.sqrt(np.mean(residual**2, axis=0)).tolist(),
         "rms_moment_Nm": np.sqrt(np.mean(moment**2, axis=0)).tolist(),
     }
-    return MomentMap(coefficients), stats
+    return MomentMap(coefficients, splines), stats
 
 
 @dataclasses.dataclass(frozen=True)
@@ -287,7 +368,7 @@ class PredictionModel:
         f[:, PITCH] = cr * w[:, 1] - sr * w[:, 2]
         x = self._moment_inputs(y, v)
         m = self.moment_map.matrices(phase)
-        psi = features(x)
+        psi, slopes = self.moment_map.features(x)
         moment = np.einsum("nij,nj->ni", m, psi)
         iw = w @ self.inertia
         f[:, OMEGA] = (moment - np.cross(w, iw)) @ self._inertia_inverse.T
@@ -311,12 +392,20 @@ class PredictionModel:
         # d(ω × Iω)/dω = [ω]× I − [Iω]×
         d_gyro = _skew(w) @ self.inertia - _skew(iw)
         ginv = self._inertia_inverse
-        gains = m[:, :, 1:19]
-        d = x[:, 0:6]
-        length_gain = gains[:, :, 0:6] + 2 * m[:, :, 19:25] * d[:, None, :] + 3 * m[:, :, 25:31] * (d * d)[:, None, :]
+        splines = self.moment_map.splines
+        nl = splines.count
+        length_gain = np.zeros((n, 3, 6))
+        spline_gain = m[:, :, 1:1 + nl] * slopes[:, None, :]
+        for j in range(6):
+            length_gain[:, :, j] = spline_gain[:, :, splines.owner == j].sum(axis=2)
+        pair_gain = m[:, :, 1 + nl:1 + nl + len(WING_PAIRS)]
+        for p, (i, j) in enumerate(WING_PAIRS):
+            length_gain[:, :, i] += pair_gain[:, :, p] * x[:, j:j + 1]
+            length_gain[:, :, j] += pair_gain[:, :, p] * x[:, i:i + 1]
+        r0 = 1 + nl + len(WING_PAIRS)
         fy[:, OMEGA, LENGTHS] = ginv @ length_gain
-        fy[:, OMEGA, RATES] = ginv @ gains[:, :, 6:12]
-        fy[:, OMEGA, OMEGA] = ginv @ (gains[:, :, 12:15] - d_gyro)
+        fy[:, OMEGA, RATES] = ginv @ m[:, :, r0:r0 + 6]
+        fy[:, OMEGA, OMEGA] = ginv @ (m[:, :, r0 + 6:r0 + 9] - d_gyro)
 
         fu = np.zeros((NUM_STATES, NUM_REGULATORS))
         fu[RATES, :] = wn**2 * eye6
@@ -360,11 +449,13 @@ class PredictionModel:
         data = {
             "format_version": FORMAT_VERSION,
             "state": list(STATE_NAMES),
-            "moment_inputs": ["L - L_nom (6), m", "L_dot (6), m/s", "w_B (3), rad/s", "v_B - v_B0 (3), m/s"],
+            "moment_features": ["1", "cardinal splines of L - L_nom at length_levels_m (levels != 0)",
+                                "L_dot (6), m/s", "w_B (3), rad/s", "v_B - v_B0 (3), m/s"],
             "harmonics": self.moment_map.harmonics,
             "inertia_B_kgm2": self.inertia.tolist(),
             "lengths_nominal_m": self.lengths_nominal.tolist(),
             "air_velocity_nominal_B_mps": self.air_velocity_nominal.tolist(),
+            "length_levels_m": [lv.tolist() for lv in self.moment_map.splines.levels],
             "moment_map_coefficients": self.moment_map.coefficients.tolist(),
             "metadata": metadata if metadata is not None else self.metadata,
         }
@@ -400,7 +491,8 @@ class PredictionModel:
         lower, upper = regulators.stroke_limits()
         try:
             return cls(
-                moment_map=MomentMap(np.array(data["moment_map_coefficients"])),
+                moment_map=MomentMap(np.array(data["moment_map_coefficients"]),
+                                     LengthSplines(tuple(np.array(lv) for lv in data["length_levels_m"]))),
                 inertia=np.array(data["inertia_B_kgm2"]),
                 natural_frequency=regulators.natural_frequency,
                 damping_ratio=regulators.damping_ratio,
@@ -475,12 +567,16 @@ class IdentificationConfig:
     """Body pitch at the trim point, rad (the paper's −10° reference: nose up)."""
     samples_per_cycle: int = 120
     """Time samples of one crank cycle (the periodic lag solution uses the trapezoidal rule on them)."""
-    harmonics: int = 6
-    """K, harmonics of the crank angle in the moment map."""
+    harmonics: int = 12
+    """K, harmonics of the crank angle in the moment map (the regulators' effect on the moment changes
+    sharply within a cycle: at K = 6 the fit leaves 20–30 % of the roll and yaw response)."""
     steps: list[float] = dataclasses.field(default_factory=lambda: [5e-4] * 6 + [0.02] * 6 + [0.5] * 3 + [0.2] * 3)
     """Central-difference steps of x = [L − L_nom (m), L̇ (m/s), ω_B (rad/s), v_B − v_B0 (m/s)]."""
     stroke_fractions: list[float] = dataclasses.field(default_factory=lambda: [0.02, 0.15, 0.35, 0.6, 0.8, 0.98])
-    """Each regulator alone is also set to these fractions of its stroke (for the d², d³ terms)."""
+    """Each regulator alone is also set to these fractions of its stroke (the spline levels)."""
+    pair_fraction: float = 0.4
+    """Pairs of regulators of one wing are also set together to this fraction of the way from nominal to
+    each end of their strokes (4 combinations per pair, for the d_i d_j terms)."""
 
     def validate(self, path: str) -> None:
         from aerobat_drake.config import check_length, check_positive, check_range
@@ -497,6 +593,7 @@ class IdentificationConfig:
             check_positive(f"{path}.steps[{i}]", s)
         for i, f in enumerate(self.stroke_fractions):
             check_range(f"{path}.stroke_fractions[{i}]", f, 0.0, 1.0)
+        check_range(f"{path}.pair_fraction", self.pair_fraction, 0.0, 1.0)
 
 
 class FullModelMoments:
@@ -627,27 +724,57 @@ class FullModelMoments:
         return LENGTHS_NOMINAL + np.asarray(x)[0:6]
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(phase, x, moment) at every sample: the nominal point, ± each input in turn, and each regulator
-        alone at the configured fractions of its stroke (1 + 36 + 6·len(stroke_fractions) cycles)."""
-        steps = np.asarray(self.config.steps, dtype=float)
-        points = [np.zeros(NUM_MOMENT_INPUTS)]
-        for j in range(NUM_MOMENT_INPUTS):
-            for sign in (1.0, -1.0):
-                x = np.zeros(NUM_MOMENT_INPUTS)
-                x[j] = sign * steps[j]
-                points.append(x)
-        lower, upper = self.regulators.stroke_limits()
-        for j in range(NUM_REGULATORS):
-            for f in self.config.stroke_fractions:
-                x = np.zeros(NUM_MOMENT_INPUTS)
-                x[j] = lower[j] + f * (upper[j] - lower[j]) - LENGTHS_NOMINAL[j]
-                points.append(x)
+        """(phase, x, moment) at every sample of every point of :func:`sample_points` (97 cycles by default)."""
+        points = sample_points(self.config, self.regulators.stroke_limits())
         phase, xs, moments = [], [], []
         for x in points:
             phase.append(self.phases)
             xs.append(np.tile(x, (len(self.phases), 1)))
             moments.append(self.cycle_moments(x))
         return np.concatenate(phase), np.concatenate(xs), np.concatenate(moments)
+
+
+def length_levels(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX)) -> tuple:
+    """Levels of d = L − L_nom per regulator (m): 0, ± the central-difference step, and the configured
+    fractions of the stroke, dropping stroke levels within half a step of another level."""
+    lower, upper = strokes
+    out = []
+    for j in range(NUM_REGULATORS):
+        step = config.steps[j]
+        levels = [-step, 0.0, step]
+        for f in config.stroke_fractions:
+            d = lower[j] + f * (upper[j] - lower[j]) - LENGTHS_NOMINAL[j]
+            if min(abs(d - v) for v in levels) > 0.5 * step:
+                levels.append(d)
+        out.append(np.array(sorted(levels)))
+    return tuple(out)
+
+
+def sample_points(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX)) -> list[np.ndarray]:
+    """The identification's moment-map inputs x: the nominal point, ± each input in turn (central
+    differences) and each regulator alone at its other :func:`length_levels`."""
+    steps = np.asarray(config.steps, dtype=float)
+    points = [np.zeros(NUM_MOMENT_INPUTS)]
+    for j in range(NUM_MOMENT_INPUTS):
+        for sign in (1.0, -1.0):
+            x = np.zeros(NUM_MOMENT_INPUTS)
+            x[j] = sign * steps[j]
+            points.append(x)
+    for j, levels in enumerate(length_levels(config, strokes)):
+        for d in levels:
+            if abs(d) > 1.5 * steps[j]:
+                x = np.zeros(NUM_MOMENT_INPUTS)
+                x[j] = d
+                points.append(x)
+    lower, upper = strokes
+    reach = (config.pair_fraction * (upper - LENGTHS_NOMINAL), config.pair_fraction * (lower - LENGTHS_NOMINAL))
+    for i, j in WING_PAIRS:
+        for di in reach:
+            for dj in reach:
+                x = np.zeros(NUM_MOMENT_INPUTS)
+                x[i], x[j] = di[i], dj[j]
+                points.append(x)
+    return points
 
 
 def _periodic_trapezoid(A: np.ndarray, forcing: np.ndarray, dt: float) -> np.ndarray:
@@ -681,7 +808,8 @@ def identify(sampler: FullModelMoments | None = None) -> tuple[PredictionModel, 
     sampler = sampler if sampler is not None else FullModelMoments()
     cfg = sampler.config
     phase, x, moment = sampler.samples()
-    moment_map, stats = fit_moment_map(phase, x, moment, cfg.harmonics)
+    splines = LengthSplines(length_levels(cfg, sampler.regulators.stroke_limits()))
+    moment_map, stats = fit_moment_map(phase, x, moment, cfg.harmonics, splines)
     lower, upper = sampler.regulators.stroke_limits()
     model = PredictionModel(
         moment_map=moment_map, inertia=sampler.inertia(), natural_frequency=sampler.regulators.natural_frequency,

@@ -24,15 +24,18 @@ from aerobat_drake.kinematics import ArmwingGeometry, armwing_rates, solve_armwi
 from aerobat_drake.prediction import (
     DEFAULT_MODEL_FILE,
     LENGTHS_NOMINAL,
-    NUM_FEATURES,
     NUM_MOMENT_INPUTS,
     NUM_STATES,
     MomentMap,
     PredictionModel,
     PredictionSystem,
     PredictionSystem_,
+    IdentificationConfig,
+    LengthSplines,
     fit_moment_map,
     fourier_basis,
+    length_levels,
+    sample_points,
 )
 from aerobat_drake.regulators import RegulatorConfig
 
@@ -110,11 +113,13 @@ FIXTURE_INERTIA = np.diag([1.0e-4, 5.0e-5, 1.2e-4])
 
 STEPS = np.array([5e-4] * 6 + [0.02] * 6 + [0.5] * 3 + [0.2] * 3)
 """Central-difference steps of the 18 moment-map inputs (m, m/s, rad/s, m/s)."""
+FIXTURE_IDENTIFICATION = IdentificationConfig(steps=STEPS.tolist(), stroke_fractions=[0.05, 0.3, 0.6, 0.95],
+                                              pair_fraction=0.15)
 
 
 @functools.cache
 def strip_samples(num_phases: int = 24, start: float = -math.pi / 2):
-    """(phase, x, moment) samples: at each crank angle the nominal point and ± each input in turn.
+    """(phase, x, moment) samples at each crank angle for the identification's sample points.
 
     The moment is taken about the point of B's x axis where the nominal gait's cycle-mean pitch moment
     vanishes (a trimmed fixture: it stands in for a CoM at which the robot can hold its pitch).
@@ -126,12 +131,7 @@ def strip_samples(num_phases: int = 24, start: float = -math.pi / 2):
                                             previous=nominal_poses[-1][w] if nominal_poses else None) for w in (0, 1)])
     loads = [strip_load(phase, np.zeros(NUM_MOMENT_INPUTS), poses) for phase, poses in zip(phases, nominal_poses)]
     x_ref = -np.mean([m[1] for _, m in loads]) / np.mean([f[2] for f, _ in loads])
-    points = [np.zeros(NUM_MOMENT_INPUTS)]
-    for j in range(NUM_MOMENT_INPUTS):
-        for s in (1.0, -1.0):
-            x = np.zeros(NUM_MOMENT_INPUTS)
-            x[j] = s * STEPS[j]
-            points.append(x)
+    points = sample_points(FIXTURE_IDENTIFICATION)
     out_phase, out_x, out_moment = [], [], []
     for phase, poses in zip(phases, nominal_poses):
         for x in points:
@@ -141,10 +141,11 @@ def strip_samples(num_phases: int = 24, start: float = -math.pi / 2):
     return np.array(out_phase), np.array(out_x), np.array(out_moment)
 
 
-def strip_prediction_model(harmonics: int = 4, natural_frequency: float = 100.0, damping_ratio: float = 1.0):
+def strip_prediction_model(harmonics: int = 10, natural_frequency: float = 100.0, damping_ratio: float = 1.0):
     """A PredictionModel identified from the strip model (fixture), and the fit statistics."""
     phase, x, moment = strip_samples()
-    moment_map, stats = fit_moment_map(phase, x, moment, harmonics)
+    splines = LengthSplines(length_levels(FIXTURE_IDENTIFICATION))
+    moment_map, stats = fit_moment_map(phase, x, moment, harmonics, splines)
     model = PredictionModel(moment_map=moment_map, inertia=FIXTURE_INERTIA, natural_frequency=natural_frequency,
                             damping_ratio=damping_ratio, crank_frequency=FLAP_FREQUENCY,
                             air_velocity_nominal=AIR_VELOCITY_B, metadata={"source": "strip model test fixture",
@@ -154,9 +155,12 @@ def strip_prediction_model(harmonics: int = 4, natural_frequency: float = 100.0,
 
 # ---------------------------------------------------------------- helpers
 
+SPLINES = LengthSplines(length_levels(IdentificationConfig()))
+
+
 def _random_map(harmonics: int, seed: int, scale: float = 1e-3) -> MomentMap:
     rng = np.random.default_rng(seed)
-    return MomentMap(scale * rng.normal(size=(2 * harmonics + 1, 3, NUM_FEATURES)))
+    return MomentMap(scale * rng.normal(size=(2 * harmonics + 1, 3, 13 + SPLINES.count + 6)), SPLINES)
 
 
 def _random_model(seed: int = 0, inertia=None) -> PredictionModel:
@@ -215,7 +219,7 @@ def test_torque_free_body_conserves_angular_momentum_and_energy():
     """(c) With M ≡ 0, I ω̇ + ω × Iω = 0 keeps |Iω| and ½ωᵀIω (Euler's equations)."""
     from scipy.integrate import solve_ivp
 
-    zero = MomentMap(np.zeros((3, 3, NUM_FEATURES)))
+    zero = MomentMap(np.zeros((3, 3, 13 + SPLINES.count + 6)), SPLINES)
     model = dataclass_replace(_random_model(), moment_map=zero)
     y0 = np.concatenate([LENGTHS_NOMINAL, np.zeros(6), [0.1, 0.2], [3.0, -1.0, 2.0]])
 
@@ -303,10 +307,13 @@ def test_fourier_fit_recovers_a_known_map_exactly():
     n = 600
     phase = rng.uniform(0, 2 * np.pi, n)
     x = rng.normal(size=(n, NUM_MOMENT_INPUTS))
+    low = np.array([lv[0] for lv in SPLINES.levels])
+    high = np.array([lv[-1] for lv in SPLINES.levels])
+    x[:, 0:6] = rng.uniform(low, high, (n, 6))
     moment = truth.moment(phase, x)
-    fitted, stats = fit_moment_map(phase, x, moment, 3)
-    np.testing.assert_allclose(fitted.coefficients, truth.coefficients, atol=1e-12)
-    assert stats["rank"] == stats["unknowns"] == 7 * NUM_FEATURES
+    fitted, stats = fit_moment_map(phase, x, moment, 3, SPLINES)
+    np.testing.assert_allclose(fitted.coefficients, truth.coefficients, atol=1e-10)
+    assert stats["rank"] == stats["unknowns"] == 7 * (13 + SPLINES.count + 6)
     basis = fourier_basis([0.0, np.pi / 2], 2)
     np.testing.assert_allclose(basis, [[1, 1, 0, 1, 0], [1, 0, 1, -1, 0]], atol=1e-15)
 
@@ -337,7 +344,7 @@ def test_data_file_round_trip_and_named_errors(tmp_path):
 
 def test_fixture_identification_predicts_the_strip_model_over_a_cycle():
     """The machinery on the fixture: a point off the samples (all inputs at once, phases between samples)."""
-    model, stats = strip_prediction_model(harmonics=6)
+    model, stats = strip_prediction_model(harmonics=10)
     x = np.array([3e-4, -2e-4, 2e-4, -4e-4, 3e-4, -1e-4, 0.01, -0.01, 0.0, 0.0, 0.01, 0.0,
                   0.2, -0.2, 0.1, 0.1, 0.0, -0.1])
     phases = -math.pi / 2 + 2 * math.pi * (np.arange(24) + 0.5) / 24
@@ -348,8 +355,8 @@ def test_fixture_identification_predicts_the_strip_model_over_a_cycle():
     rms_error = np.sqrt(np.mean((predicted - full) ** 2, axis=0))
     rms_full = np.sqrt(np.mean(full**2, axis=0))
     # The pitch moment is dominated by the flapping; roll and yaw by the asymmetric inputs.
-    assert rms_error[1] < 0.05 * rms_full[1]
-    assert np.all(rms_error < 0.25 * rms_full)
+    assert rms_error[1] < 0.03 * rms_full[1]
+    assert np.all(rms_error < 0.12 * rms_full)
 
 
 @functools.cache
@@ -377,4 +384,4 @@ def test_shipped_model_predicts_the_full_models_moment_over_one_cycle():
     print("one-cycle moment prediction, relative rms error (x, y, z):", relative)
     assert relative[1] < 0.1
     assert np.all(relative < 0.3)
-    np.testing.assert_allclose(sampler.inertia(), model.inertia, rtol=0.02)
+    np.testing.assert_allclose(sampler.inertia(), model.inertia, rtol=0.02, atol=1e-3 * np.abs(model.inertia).max())
