@@ -455,6 +455,8 @@ class IndicialAero(LeafSystem):
         self._total_moment = vector_output("total_moment_B", 3, self._totals, "moment_B", totals)
         self._bound_vortex = self.DeclareVectorOutputPort(
             "strip_bound_vortex_W", 6 * n, self._calc_bound_vortex, {self._geometry.ticket()})
+        self._strip_force = self.DeclareVectorOutputPort(
+            "strip_force_W", 3 * n, self._calc_strip_force, {self._forces.ticket()})
 
     # ----- ports
     def get_body_poses_input_port(self):
@@ -481,6 +483,10 @@ class IndicialAero(LeafSystem):
 
     def get_bound_vortex_output_port(self):
         return self._bound_vortex
+
+    def get_strip_force_output_port(self):
+        """Each strip's aerodynamic force (lift + drag) in W, N, at its quarter-chord point (3·N)."""
+        return self._strip_force
 
     @property
     def bound_vortex_sense(self) -> np.ndarray:
@@ -591,6 +597,7 @@ class IndicialAero(LeafSystem):
         wrench_L = (components @ self._flow_matrix).reshape(self._k, 2, 3)
         wrench_W = wrench_L @ np.swapaxes(air.X[:, :, :3], 1, 2)  # rows: τ_W, f_W about each body origin
         out.torque_W, out.force_W = wrench_W[:, 0], wrench_W[:, 1]
+        out.chordwise, out.normal = components[:self._n], components[self._n:]
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
         air = self._airflow.Eval(context)
@@ -620,6 +627,11 @@ class IndicialAero(LeafSystem):
         R_WB = poses[m.base_body_index].rotation().matrix()
         moment_W = np.sum(wrenches.torque_W + _cross(X_bodies[:, :, 3] - p_Wcm, wrenches.force_W), axis=0)
         out.force_B, out.moment_B = R_WB.T @ np.sum(wrenches.force_W, axis=0), R_WB.T @ moment_W
+
+    def _calc_strip_force(self, context, output) -> None:
+        forces, X = self._forces.Eval(context), self._airflow.Eval(context).X
+        f_L = forces.chordwise[:, None] * self.strips.e_c_L + forces.normal[:, None] * self.strips.e_n_L
+        output.SetFromVector(np.einsum("nij,nj->ni", X[self.strips.slot, :, :3], f_L).ravel())
 
     def _calc_bound_vortex(self, context, output) -> None:
         geo = self._geometry.Eval(context)

@@ -406,3 +406,31 @@ def test_symmetric_gait_in_the_full_plant_has_no_roll_or_yaw_moment():
     assert np.abs(moment[0]).max() < 1e-10 * scale
     assert np.abs(moment[2]).max() < 1e-10 * scale
     assert np.abs(force[1]).max() < 1e-10 * np.abs(force).max()
+
+
+def test_strip_forces_sum_to_the_body_wrenches():
+    """The per-strip force output (W) sums to the total of the applied spatial forces, on every body."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from aerobat_drake.aero import AeroConfig, add_indicial_aero
+    from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
+    from aerobat_drake.plant import PlantConfig, add_aerobat
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.multibody.math import SpatialVelocity
+
+    builder = DiagramBuilder()
+    aerobat = add_aerobat(builder, PlantConfig())
+    aero = add_indicial_aero(builder, aerobat.plant, AeroConfig(), connect_forces=False)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = aerobat.plant.GetMyMutableContextFromRoot(context)
+    aerobat.set_posture(plant_context, 0.3, np.tile(NOMINAL_REGULATOR_LENGTHS, 2), 62.8)
+    aerobat.set_body_state(plant_context, RigidTransform(RollPitchYaw(0.1, -0.2, 0.3), [0, 0, 1]),
+                           SpatialVelocity([0.5, -0.2, 0.1], [2.0, 0.3, -0.5]))
+    aero_context = aero.GetMyContextFromRoot(context)
+    strip_force = aero.get_strip_force_output_port().Eval(aero_context).reshape(-1, 3)
+    total = sum(np.asarray(f.F_Bq_W.translational()) for f in aero.get_spatial_forces_output_port().Eval(aero_context))
+    assert np.linalg.norm(total) > 1e-3
+    np.testing.assert_allclose(strip_force.sum(axis=0), total, rtol=1e-12, atol=1e-15)
+    lift, drag = (aero.get_strip_output_port(n).Eval(aero_context) for n in ("strip_lift", "strip_drag"))
+    np.testing.assert_allclose(np.linalg.norm(strip_force, axis=1), np.hypot(lift, drag), rtol=1e-9)
