@@ -116,7 +116,8 @@ class ControllerConfig:
         "Iterations limit": 2000,
         "Verify level": -1,
     })
-    """Integer-valued SNOPT options."""
+    """Integer-valued SNOPT options. "Verify level" −1 skips SNOPT's finite-difference check of the
+    gradients at every solve (tests/test_controller.py checks the analytic gradients instead)."""
     ipopt_options: dict[str, float] = dataclasses.field(default_factory=lambda: {"tol": 1e-8})
     """Real-valued IPOPT options."""
     ipopt_int_options: dict[str, int] = dataclasses.field(default_factory=lambda: {"max_iter": 200, "print_level": 0})
@@ -180,26 +181,21 @@ def hermite_simpson_defects(model: PredictionModel, states, commands, horizon: f
     df_dtf = fphi * (rate * k / m)[:, None]
     dyc_dtf = (f[:-1] - f[1:]) / (8 * m) + (h / 8) * (df_dtf[:-1] - df_dtf[1:])
     a0, a1 = fy[:-1], fy[1:]
-    dyc_dy0 = 0.5 * eye + (h / 8) * a0
-    dyc_dy1 = 0.5 * eye - (h / 8) * a1
-    dyc_du0 = (h / 8) * fu
-    dfc_dy0 = fcy @ dyc_dy0
-    dfc_dy1 = fcy @ dyc_dy1
-    dfc_du0 = fcy @ dyc_du0 + 0.5 * fu
-    dfc_du1 = -(fcy @ dyc_du0) + 0.5 * fu
+    # Y_c = (Y_k + Y_{k+1})/2 + (h/8)(F_k − F_{k+1}), so ∂F_c/∂Y_k = F_c,Y (I/2 + (h/8) A_k), etc.
+    fcy_a0, fcy_a1 = fcy @ a0, fcy @ a1
+    fcy_fu = (h / 8) * (fcy @ fu)
     dfc_dtf = np.einsum("nij,nj->ni", fcy, dyc_dtf) + fcphi * (rate * kc / m)[:, None]
 
     jac = np.zeros((m, ns, (ns + nu) * n + 1))
     rows = np.arange(m)
-    y_cols = lambda i: slice(ns * i, ns * (i + 1))  # noqa: E731
-    u_cols = lambda i: slice(ns * n + nu * i, ns * n + nu * (i + 1))  # noqa: E731
-    for i in range(m):
-        jac[i, :, y_cols(i)] = -eye - (h / 6) * (a0[i] + 4 * dfc_dy0[i])
-        jac[i, :, y_cols(i + 1)] = eye - (h / 6) * (a1[i] + 4 * dfc_dy1[i])
-        jac[i, :, u_cols(i)] = -(h / 6) * (fu + 4 * dfc_du0[i])
-        jac[i, :, u_cols(i + 1)] = -(h / 6) * (fu + 4 * dfc_du1[i])
-    jac[rows, :, -1] = (-(f[:-1] + 4 * fc + f[1:]) / (6 * m)
-                        - (h / 6) * (df_dtf[:-1] + 4 * dfc_dtf + df_dtf[1:]))
+    jac_y = jac[:, :, :ns * n].reshape(m, ns, n, ns)
+    jac_u = jac[:, :, ns * n:(ns + nu) * n].reshape(m, ns, n, nu)
+    jac_y[rows, :, rows, :] = -eye - (h / 6) * (a0 + 2 * fcy + (h / 2) * fcy_a0)
+    jac_y[rows, :, rows + 1, :] = eye - (h / 6) * (a1 + 2 * fcy - (h / 2) * fcy_a1)
+    jac_u[rows, :, rows, :] = -(h / 6) * (3 * fu + 4 * fcy_fu)
+    jac_u[rows, :, rows + 1, :] = -(h / 6) * (3 * fu - 4 * fcy_fu)
+    jac[:, :, -1] = (-(f[:-1] + 4 * fc + f[1:]) / (6 * m)
+                     - (h / 6) * (df_dtf[:-1] + 4 * dfc_dtf + df_dtf[1:]))
     return defects, jac.reshape(m * ns, -1)
 
 

@@ -48,6 +48,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
@@ -139,6 +140,18 @@ class LengthSplines:
         object.__setattr__(self, "levels", levels)
         object.__setattr__(self, "owner", np.array(owner))
         object.__setattr__(self, "_pieces", pieces)
+        intervals = max(lv.size for lv in levels) - 1
+        coef = np.zeros((len(pieces), intervals, 4))
+        for f, c in enumerate(pieces):
+            coef[f, :c.shape[1]] = c.T
+        object.__setattr__(self, "_coef", coef)
+        object.__setattr__(self, "_features", np.arange(len(pieces)))
+        padded = np.full((NUM_REGULATORS, intervals + 1), np.inf)
+        for j, lv in enumerate(levels):
+            padded[j, :lv.size] = lv
+        object.__setattr__(self, "_padded_levels", padded)
+        object.__setattr__(self, "_interior", padded[:, 1:-1])
+        object.__setattr__(self, "_last_interval", np.array([lv.size - 2 for lv in levels]))
 
     @property
     def count(self) -> int:
@@ -148,15 +161,12 @@ class LengthSplines:
     def evaluate(self, d) -> tuple[np.ndarray, np.ndarray]:
         """(N_j,i(d_j), dN_j,i/dd_j) for a batch d (N, 6): both (N, count)."""
         d = np.atleast_2d(d)
-        values = np.empty((d.shape[0], self.count))
-        slopes = np.empty_like(values)
-        for f, (j, c) in enumerate(zip(self.owner, self._pieces)):
-            lv = self.levels[j]
-            k = np.clip(np.searchsorted(lv, d[:, j]) - 1, 0, lv.size - 2)
-            t = d[:, j] - lv[k]
-            a3, a2, a1, a0 = c[0, k], c[1, k], c[2, k], c[3, k]
-            values[:, f] = ((a3 * t + a2) * t + a1) * t + a0
-            slopes[:, f] = (3 * a3 * t + 2 * a2) * t + a1
+        k = np.minimum(np.sum(d[:, :, None] >= self._interior[None], axis=2), self._last_interval)  # interval
+        t = d - np.take_along_axis(self._padded_levels, k.T, axis=1).T
+        kf, tf = k[:, self.owner], t[:, self.owner]
+        c = self._coef[self._features[None, :], kf]  # (N, count, 4): cubic, quadratic, linear, constant
+        values = ((c[..., 0] * tf + c[..., 1]) * tf + c[..., 2]) * tf + c[..., 3]
+        slopes = (3 * c[..., 0] * tf + 2 * c[..., 1]) * tf + c[..., 2]
         return values, slopes
 
     def evaluate_generic(self, d) -> np.ndarray:
@@ -247,8 +257,8 @@ def fit_moment_map(phase, x, moment, harmonics: int, splines: LengthSplines) -> 
         splines: the length features (their levels are best among the sampled lengths).
 
     Returns:
-        The map and fit statistics: rms residual and rms moment per axis (N·m), the design matrix's rank
-        and condition number (of the column-scaled design matrix).
+        The map and fit statistics: rms residual and rms moment per axis (N·m) and the rank of the
+        (column-scaled) design matrix.
     """
     phase = np.asarray(phase, dtype=float)
     x = np.asarray(x, dtype=float)
@@ -264,7 +274,7 @@ def fit_moment_map(phase, x, moment, harmonics: int, splines: LengthSplines) -> 
     design = (basis[:, :, None] * regressors[:, None, :]).reshape(n, -1)
     scale = np.linalg.norm(design, axis=0)
     scale[scale == 0] = 1.0
-    solution, _, rank, singular = np.linalg.lstsq(design / scale, moment, rcond=None)
+    solution, _, rank, _ = scipy.linalg.lstsq(design / scale, moment, lapack_driver="gelsy")
     solution = solution / scale[:, None]
     coefficients = solution.reshape(2 * harmonics + 1, nf, 3).transpose(0, 2, 1)
     residual = moment - design @ solution
@@ -273,11 +283,45 @@ def fit_moment_map(phase, x, moment, harmonics: int, splines: LengthSplines) -> 
         "harmonics": int(harmonics),
         "rank": int(rank),
         "unknowns": int(design.shape[1]),
-        "condition_number": float(singular[0] / singular[-1]) if singular[-1] > 0 else math.inf,
         "rms_residual_Nm": np.sqrt(np.mean(residual**2, axis=0)).tolist(),
         "rms_moment_Nm": np.sqrt(np.mean(moment**2, axis=0)).tolist(),
     }
     return MomentMap(coefficients, splines), stats
+
+
+def fit_moment_map_on_grid(phases, points, moments, harmonics: int, splines: LengthSplines) -> tuple[MomentMap, dict]:
+    """:func:`fit_moment_map` for samples on a full grid (every point at every phase), in two small steps.
+
+    The design matrix is then the Kronecker product of the Fourier basis and the features, so its
+    least-squares solution is the features' pseudo-inverse followed by the basis' pseudo-inverse: the
+    same coefficients as :func:`fit_moment_map`, without its large dense solve.
+
+    Args:
+        phases: (N,) crank angles, rad; points: (P, 18) moment-map inputs; moments: (P, N, 3), N·m.
+    """
+    phases = np.asarray(phases, dtype=float)
+    points = np.asarray(points, dtype=float)
+    moments = np.asarray(moments, dtype=float)
+    if moments.shape != (points.shape[0], phases.size, 3):
+        raise ValueError(f"need moments of shape (P, N, 3) = ({points.shape[0]}, {phases.size}, 3), got {moments.shape}")
+    probe = MomentMap(np.zeros((1, 3, 13 + splines.count + len(WING_PAIRS))), splines)
+    psi = probe.features(points)[0]  # (P, F)
+    basis = fourier_basis(phases, harmonics)  # (N, B)
+    per_phase = np.linalg.pinv(psi) @ moments.reshape(points.shape[0], -1)  # (F, N·3)
+    per_phase = per_phase.reshape(psi.shape[1], phases.size, 3)
+    coefficients = np.einsum("bn,fni->bif", np.linalg.pinv(basis), per_phase)
+    moment_map = MomentMap(coefficients, splines)
+    predicted = np.stack([moment_map.moment(phases, np.tile(x, (phases.size, 1))) for x in points])
+    residual = moments - predicted
+    stats = {
+        "samples": int(moments.shape[0] * moments.shape[1]),
+        "harmonics": int(harmonics),
+        "rank": int(np.linalg.matrix_rank(psi) * np.linalg.matrix_rank(basis)),
+        "unknowns": int(coefficients.shape[0] * coefficients.shape[2]),
+        "rms_residual_Nm": np.sqrt(np.mean(residual**2, axis=(0, 1))).tolist(),
+        "rms_moment_Nm": np.sqrt(np.mean(moments**2, axis=(0, 1))).tolist(),
+    }
+    return moment_map, stats
 
 
 @dataclasses.dataclass(frozen=True)
@@ -316,6 +360,19 @@ class PredictionModel:
                 raise ValueError(f"{name} = {value!r} must be a finite number > 0")
         object.__setattr__(self, "inertia", inertia)
         object.__setattr__(self, "_inertia_inverse", np.linalg.inv(inertia))
+        wn, zeta = self.natural_frequency, self.damping_ratio
+        constant = np.zeros((NUM_STATES, NUM_STATES))
+        constant[LENGTHS, RATES] = np.eye(6)
+        constant[RATES, LENGTHS] = -wn**2 * np.eye(6)
+        constant[RATES, RATES] = -2 * zeta * wn * np.eye(6)
+        constant[ROLL, 14] = 1.0
+        object.__setattr__(self, "_constant_jacobian", constant)
+        command_jacobian = np.zeros((NUM_STATES, NUM_REGULATORS))
+        command_jacobian[RATES, :] = wn**2 * np.eye(6)
+        command_jacobian.setflags(write=False)
+        object.__setattr__(self, "_command_jacobian", command_jacobian)
+        owner = self.moment_map.splines.owner
+        object.__setattr__(self, "_spline_owner", (owner[:, None] == np.arange(6)[None, :]).astype(float))
         object.__setattr__(self, "lengths_nominal", np.asarray(self.lengths_nominal, dtype=float).reshape(6))
         object.__setattr__(self, "air_velocity_nominal", np.asarray(self.air_velocity_nominal, dtype=float).reshape(3))
         for name in ("lengths_min", "lengths_max"):
@@ -371,19 +428,16 @@ class PredictionModel:
         psi, slopes = self.moment_map.features(x)
         moment = np.einsum("nij,nj->ni", m, psi)
         iw = w @ self.inertia
-        f[:, OMEGA] = (moment - np.cross(w, iw)) @ self._inertia_inverse.T
+        gyro = np.column_stack([w[:, 1] * iw[:, 2] - w[:, 2] * iw[:, 1], w[:, 2] * iw[:, 0] - w[:, 0] * iw[:, 2],
+                                w[:, 0] * iw[:, 1] - w[:, 1] * iw[:, 0]])
+        f[:, OMEGA] = (moment - gyro) @ self._inertia_inverse.T
         if not jacobians:
             return f, None, None, None
 
-        fy = np.zeros((n, NUM_STATES, NUM_STATES))
-        eye6 = np.eye(6)
-        fy[:, LENGTHS, RATES] = eye6
-        fy[:, RATES, LENGTHS] = -wn**2 * eye6
-        fy[:, RATES, RATES] = -2 * zeta * wn * eye6
+        fy = np.repeat(self._constant_jacobian[None], n, axis=0)
         b = cr * w[:, 1] - sr * w[:, 2]
         fy[:, ROLL, ROLL] = tp * b
         fy[:, ROLL, PITCH] = a / np.cos(pitch) ** 2
-        fy[:, ROLL, 14] = 1.0
         fy[:, ROLL, 15] = tp * sr
         fy[:, ROLL, 16] = tp * cr
         fy[:, PITCH, ROLL] = -a
@@ -391,29 +445,26 @@ class PredictionModel:
         fy[:, PITCH, 16] = -sr
         # d(ω × Iω)/dω = [ω]× I − [Iω]×
         d_gyro = _skew(w) @ self.inertia - _skew(iw)
-        ginv = self._inertia_inverse
-        splines = self.moment_map.splines
-        nl = splines.count
-        length_gain = np.zeros((n, 3, 6))
-        spline_gain = m[:, :, 1:1 + nl] * slopes[:, None, :]
-        for j in range(6):
-            length_gain[:, :, j] = spline_gain[:, :, splines.owner == j].sum(axis=2)
-        pair_gain = m[:, :, 1 + nl:1 + nl + len(WING_PAIRS)]
-        for p, (i, j) in enumerate(WING_PAIRS):
-            length_gain[:, :, i] += pair_gain[:, :, p] * x[:, j:j + 1]
-            length_gain[:, :, j] += pair_gain[:, :, p] * x[:, i:i + 1]
+        nl = self.moment_map.splines.count
         r0 = 1 + nl + len(WING_PAIRS)
-        fy[:, OMEGA, LENGTHS] = ginv @ length_gain
-        fy[:, OMEGA, RATES] = ginv @ m[:, :, r0:r0 + 6]
-        fy[:, OMEGA, OMEGA] = ginv @ (m[:, :, r0 + 6:r0 + 9] - d_gyro)
-
-        fu = np.zeros((NUM_STATES, NUM_REGULATORS))
-        fu[RATES, :] = wn**2 * eye6
+        # ∂M/∂[d, L̇, ω]: the splines' slopes summed per regulator, the within-wing products, the linear gains.
+        pair_slopes = np.zeros((n, len(WING_PAIRS), 6))
+        rows = np.arange(len(WING_PAIRS))
+        pair_slopes[:, rows, _PAIR_I] = x[:, _PAIR_J]
+        pair_slopes[:, rows, _PAIR_J] += x[:, _PAIR_I]
+        gain = np.empty((n, 3, 15))
+        gain[:, :, 0:6] = ((m[:, :, 1:1 + nl] * slopes[:, None, :]) @ self._spline_owner
+                           + m[:, :, 1 + nl:r0] @ pair_slopes)
+        gain[:, :, 6:12] = m[:, :, r0:r0 + 6]
+        gain[:, :, 12:15] = m[:, :, r0 + 6:r0 + 9] - d_gyro
+        gain = self._inertia_inverse @ gain
+        fy[:, OMEGA, 0:12] = gain[:, :, 0:12]
+        fy[:, OMEGA, OMEGA] = gain[:, :, 12:15]
 
         dm = self.moment_map.matrices_derivative(phase)
         fphi = np.zeros((n, NUM_STATES))
-        fphi[:, OMEGA] = np.einsum("nij,nj->ni", dm, psi) @ ginv.T
-        return f, fy, fu, fphi
+        fphi[:, OMEGA] = np.einsum("nij,nj->ni", dm, psi) @ self._inertia_inverse.T
+        return f, fy, self._command_jacobian, fphi
 
     # ---- any scalar type (the DirectCollocation reference, symbolic checks) ----
 
@@ -724,14 +775,10 @@ class FullModelMoments:
         return LENGTHS_NOMINAL + np.asarray(x)[0:6]
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(phase, x, moment) at every sample of every point of :func:`sample_points` (97 cycles by default)."""
-        points = sample_points(self.config, self.regulators.stroke_limits())
-        phase, xs, moments = [], [], []
-        for x in points:
-            phase.append(self.phases)
-            xs.append(np.tile(x, (len(self.phases), 1)))
-            moments.append(self.cycle_moments(x))
-        return np.concatenate(phase), np.concatenate(xs), np.concatenate(moments)
+        """(points (P, 18), moments (P, samples, 3)): the periodic moment over the cycle (at `phases`) of
+        every point of :func:`sample_points` (85 cycles by default)."""
+        points = np.array(sample_points(self.config, self.regulators.stroke_limits()))
+        return points, np.stack([self.cycle_moments(x) for x in points])
 
 
 def length_levels(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX)) -> tuple:
@@ -807,9 +854,9 @@ def identify(sampler: FullModelMoments | None = None) -> tuple[PredictionModel, 
     """
     sampler = sampler if sampler is not None else FullModelMoments()
     cfg = sampler.config
-    phase, x, moment = sampler.samples()
+    points, moments = sampler.samples()
     splines = LengthSplines(length_levels(cfg, sampler.regulators.stroke_limits()))
-    moment_map, stats = fit_moment_map(phase, x, moment, cfg.harmonics, splines)
+    moment_map, stats = fit_moment_map_on_grid(sampler.phases, points, moments, cfg.harmonics, splines)
     lower, upper = sampler.regulators.stroke_limits()
     model = PredictionModel(
         moment_map=moment_map, inertia=sampler.inertia(), natural_frequency=sampler.regulators.natural_frequency,

@@ -33,6 +33,7 @@ from aerobat_drake.prediction import (
     IdentificationConfig,
     LengthSplines,
     fit_moment_map,
+    fit_moment_map_on_grid,
     fourier_basis,
     length_levels,
     sample_points,
@@ -117,35 +118,33 @@ FIXTURE_IDENTIFICATION = IdentificationConfig(steps=STEPS.tolist(), stroke_fract
                                               pair_fraction=0.15)
 
 
+FIXTURE_PHASES = -math.pi / 2 + 2 * math.pi * np.arange(24) / 24
+
+
 @functools.cache
-def strip_samples(num_phases: int = 24, start: float = -math.pi / 2):
-    """(phase, x, moment) samples at each crank angle for the identification's sample points.
+def strip_samples():
+    """(points (P, 18), moments (P, 24, 3)) at the identification's sample points and 24 crank angles.
 
     The moment is taken about the point of B's x axis where the nominal gait's cycle-mean pitch moment
     vanishes (a trimmed fixture: it stands in for a CoM at which the robot can hold its pitch).
     """
-    phases = start + 2 * math.pi * np.arange(num_phases) / num_phases
     nominal_poses = []
-    for phase in phases:
+    for phase in FIXTURE_PHASES:
         nominal_poses.append([solve_armwing(phase, *LENGTHS_NOMINAL[3 * w:3 * w + 3],
                                             previous=nominal_poses[-1][w] if nominal_poses else None) for w in (0, 1)])
-    loads = [strip_load(phase, np.zeros(NUM_MOMENT_INPUTS), poses) for phase, poses in zip(phases, nominal_poses)]
+    loads = [strip_load(phase, np.zeros(NUM_MOMENT_INPUTS), poses) for phase, poses in zip(FIXTURE_PHASES, nominal_poses)]
     x_ref = -np.mean([m[1] for _, m in loads]) / np.mean([f[2] for f, _ in loads])
-    points = sample_points(FIXTURE_IDENTIFICATION)
-    out_phase, out_x, out_moment = [], [], []
-    for phase, poses in zip(phases, nominal_poses):
-        for x in points:
-            out_phase.append(phase)
-            out_x.append(x)
-            out_moment.append(strip_load(phase, x, poses, x_ref)[1])
-    return np.array(out_phase), np.array(out_x), np.array(out_moment)
+    points = np.array(sample_points(FIXTURE_IDENTIFICATION))
+    moments = np.array([[strip_load(phase, x, poses, x_ref)[1] for phase, poses in zip(FIXTURE_PHASES, nominal_poses)]
+                        for x in points])
+    return points, moments
 
 
 def strip_prediction_model(harmonics: int = 10, natural_frequency: float = 100.0, damping_ratio: float = 1.0):
     """A PredictionModel identified from the strip model (fixture), and the fit statistics."""
-    phase, x, moment = strip_samples()
+    points, moments = strip_samples()
     splines = LengthSplines(length_levels(FIXTURE_IDENTIFICATION))
-    moment_map, stats = fit_moment_map(phase, x, moment, harmonics, splines)
+    moment_map, stats = fit_moment_map_on_grid(FIXTURE_PHASES, points, moments, harmonics, splines)
     model = PredictionModel(moment_map=moment_map, inertia=FIXTURE_INERTIA, natural_frequency=natural_frequency,
                             damping_ratio=damping_ratio, crank_frequency=FLAP_FREQUENCY,
                             air_velocity_nominal=AIR_VELOCITY_B, metadata={"source": "strip model test fixture",
@@ -318,6 +317,21 @@ def test_fourier_fit_recovers_a_known_map_exactly():
     np.testing.assert_allclose(basis, [[1, 1, 0, 1, 0], [1, 0, 1, -1, 0]], atol=1e-15)
 
 
+def test_grid_fit_equals_the_general_least_squares_fit():
+    truth = _random_map(2, 11)
+    rng = np.random.default_rng(12)
+    phases = np.linspace(0, 2 * np.pi, 9, endpoint=False)
+    points = rng.normal(size=(120, NUM_MOMENT_INPUTS))
+    points[:, 0:6] = rng.uniform([lv[0] for lv in SPLINES.levels], [lv[-1] for lv in SPLINES.levels], (120, 6))
+    moments = np.stack([truth.moment(phases, np.tile(x, (9, 1))) for x in points])
+    moments += 1e-6 * rng.normal(size=moments.shape)  # not exactly representable: a real least-squares fit
+    grid, grid_stats = fit_moment_map_on_grid(phases, points, moments, 2, SPLINES)
+    general, general_stats = fit_moment_map(np.tile(phases, 120), np.repeat(points, 9, axis=0), moments.reshape(-1, 3),
+                                            2, SPLINES)
+    np.testing.assert_allclose(grid.coefficients, general.coefficients, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(grid_stats["rms_residual_Nm"], general_stats["rms_residual_Nm"], rtol=1e-6)
+
+
 def test_data_file_round_trip_and_named_errors(tmp_path):
     model = _random_model(9)
     path = tmp_path / "model.json"
@@ -348,7 +362,6 @@ def test_fixture_identification_predicts_the_strip_model_over_a_cycle():
     x = np.array([3e-4, -2e-4, 2e-4, -4e-4, 3e-4, -1e-4, 0.01, -0.01, 0.0, 0.0, 0.01, 0.0,
                   0.2, -0.2, 0.1, 0.1, 0.0, -0.1])
     phases = -math.pi / 2 + 2 * math.pi * (np.arange(24) + 0.5) / 24
-    _, _, moments = strip_samples()
     x_ref = _fixture_reference_point()
     full = np.array([strip_load(p, x, None, x_ref)[1] for p in phases])
     predicted = model.moment_map.moment(phases, np.tile(x, (24, 1)))
