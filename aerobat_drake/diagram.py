@@ -3,6 +3,7 @@
     generator ──crank desired state──┐
                                      ├─ mux ─ P ─> plant desired state (PD-controlled cranks and regulators)
     commands ──> regulators ──[L, L̇]─┘
+    plant ──body poses, spatial velocities──> aero ──spatial forces──> plant     (wind ──> aero)
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain, Multiplexer, VectorLogSink
 
+from aerobat_drake.aero import IndicialAero, add_indicial_aero
 from aerobat_drake.config import validate
 from aerobat_drake.generator import Generator
 from aerobat_drake.plant import AerobatPlant, add_aerobat
@@ -33,6 +35,7 @@ class AerobatDiagram:
     aerobat: AerobatPlant
     generator: Generator
     regulators: RegulatorActuators
+    aero: IndicialAero | None
     loggers: dict[str, VectorLogSink]
     scenario: Scenario
 
@@ -61,13 +64,25 @@ def build_diagram(scenario: Scenario) -> AerobatDiagram:
         "plant_state": LogVectorOutput(plant.get_state_output_port(), builder, scenario.log_period),
         "regulator_state": LogVectorOutput(regulators.get_state_output_port(), builder, scenario.log_period),
     }
+    aero = None
+    if scenario.aerodynamics:
+        aero = add_indicial_aero(builder, plant, scenario.aero, geometry=aerobat.geometry)
+        aero.set_name("aero")
+        wind = builder.AddNamedSystem("wind", ConstantVectorSource(np.asarray(scenario.wind, dtype=float)))
+        builder.Connect(wind.get_output_port(), aero.get_wind_velocity_input_port())
+        for name in ("strip_circulation", "strip_angle_of_attack"):
+            loggers[name] = LogVectorOutput(aero.get_strip_output_port(name), builder, scenario.log_period)
+        loggers["strip_bound_vortex_W"] = LogVectorOutput(aero.get_bound_vortex_output_port(), builder, scenario.log_period)
+        loggers["strip_force_W"] = LogVectorOutput(aero.get_strip_force_output_port(), builder, scenario.log_period)
+        loggers["aero_force_B"] = LogVectorOutput(aero.get_total_force_output_port(), builder, scenario.log_period)
+        loggers["aero_moment_B"] = LogVectorOutput(aero.get_total_moment_output_port(), builder, scenario.log_period)
     for name, logger in loggers.items():
         logger.set_name(f"{name}_logger")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(regulators.get_state_output_port(), "regulator_state")
     diagram = builder.Build()
     diagram.set_name("aerobat")
-    return AerobatDiagram(diagram, aerobat, generator, regulators, loggers, scenario)
+    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, loggers, scenario)
 
 
 def set_initial_state(handles: AerobatDiagram, root_context) -> None:

@@ -14,6 +14,7 @@ import numpy as np
 from pydrake.systems.analysis import SimulatorConfig
 
 from aerobat_drake.config import check_choice, check_length, check_positive, check_range, load_typed
+from aerobat_drake.aero import AeroConfig
 from aerobat_drake.generator import GeneratorConfig
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
 from aerobat_drake.plant import PlantConfig
@@ -53,6 +54,11 @@ class Scenario:
     generator: GeneratorConfig = dataclasses.field(default_factory=GeneratorConfig)
     regulators: RegulatorConfig = dataclasses.field(default_factory=RegulatorConfig)
     initial: InitialCondition = dataclasses.field(default_factory=InitialCondition)
+    aerodynamics: bool = True
+    """Include Σ_Aero (False: the plant flaps in vacuum, for bench tests of the linkage)."""
+    aero: AeroConfig = dataclasses.field(default_factory=AeroConfig)
+    wind: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Uniform wind velocity in W, m/s."""
     regulator_commands: list[float] = dataclasses.field(default_factory=lambda: list(np.tile(NOMINAL_REGULATOR_LENGTHS, 2)))
     """Held regulator commands when the scenario has no controller, m."""
     log_period: float = 1e-3
@@ -66,6 +72,7 @@ class Scenario:
     def validate(self, path: str) -> None:
         check_positive(f"{path}.duration", self.duration)
         check_length(f"{path}.regulator_commands", self.regulator_commands, 6)
+        check_length(f"{path}.wind", self.wind, 3)
         check_positive(f"{path}.log_period", self.log_period)
         check_choice(f"{path}.simulator.integration_scheme", self.simulator.integration_scheme,
                      ("runge_kutta2", "runge_kutta3", "runge_kutta5", "explicit_euler", "semi_explicit_euler",

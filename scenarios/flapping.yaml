@@ -1,6 +1,7 @@
-# One second of 10 Hz flapping with the regulators held at their nominal lengths, body welded to the world.
-# Every value not given here takes the code's default (the paper's and the reference's values).
+# One second of 10 Hz flapping with the regulators held at their nominal lengths, body welded to the world,
+# in vacuum (a bench test of the linkage). Every value not given here takes the code's default.
 duration: 1.0
+aerodynamics: false
 plant:
   free_floating: false
   time_step: 1.0e-4
