@@ -428,7 +428,8 @@ class IndicialAero(LeafSystem):
             return self.DeclareCacheEntry(description, ValueProducer(
                 allocate=Value[object](SimpleNamespace()).Clone, calc=calc), prerequisites)
 
-        self._airflow = cache("strip airflow", self._calc_airflow, {self.all_input_ports_ticket()})
+        self._airflow = cache("strip airflow", self._calc_airflow,
+                              {self.input_port_ticket(p.get_index()) for p in (self._poses, self._velocities, self._wind)})
         self._geometry = cache("strip geometry", self._calc_geometry, {self._airflow.ticket()})
         self._circulation = cache("strip circulation", self._calc_circulation,
                                   {self._airflow.ticket(), self.xc_ticket()})

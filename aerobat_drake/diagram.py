@@ -68,8 +68,10 @@ def build_diagram(scenario: Scenario) -> AerobatDiagram:
     if scenario.aerodynamics:
         aero = add_indicial_aero(builder, plant, scenario.aero, geometry=aerobat.geometry)
         aero.set_name("aero")
-        wind = builder.AddNamedSystem("wind", ConstantVectorSource(np.asarray(scenario.wind, dtype=float)))
-        builder.Connect(wind.get_output_port(), aero.get_wind_velocity_input_port())
+        # The wind enters as an exported input that `simulate` fixes to the scenario's value: a fixed input
+        # does not go stale when time advances (a ConstantVectorSource's output does, which would make the
+        # aerodynamics recompute their kinematics at every integrator stage).
+        builder.ExportInput(aero.get_wind_velocity_input_port(), "wind_velocity_W")
         for name in ("strip_circulation", "strip_angle_of_attack"):
             loggers[name] = LogVectorOutput(aero.get_strip_output_port(name), builder, scenario.log_period)
         loggers["strip_bound_vortex_W"] = LogVectorOutput(aero.get_bound_vortex_output_port(), builder, scenario.log_period)
@@ -87,7 +89,7 @@ def build_diagram(scenario: Scenario) -> AerobatDiagram:
 
 def set_initial_state(handles: AerobatDiagram, root_context) -> None:
     """Sets the wings assembled at the generator's initial crank angle and rate, the regulators at the
-    scenario's initial lengths, and the body at the scenario's initial pose and velocity."""
+    scenario's initial lengths, the body at the scenario's initial pose and velocity, and the wind input."""
     scenario = handles.scenario
     initial = scenario.initial
     lengths = np.asarray(initial.regulator_lengths)
@@ -95,6 +97,8 @@ def set_initial_state(handles: AerobatDiagram, root_context) -> None:
     handles.aerobat.set_posture(plant_context, scenario.generator.initial_crank_angle, lengths,
                                 scenario.generator.crank_rate)
     handles.regulators.set_state(handles.regulators.GetMyMutableContextFromRoot(root_context), lengths)
+    if handles.aero is not None:
+        handles.diagram.GetInputPort("wind_velocity_W").FixValue(root_context, np.asarray(scenario.wind, dtype=float))
     if scenario.plant.free_floating:
         X_WB = RigidTransform(RollPitchYaw(initial.roll_pitch_yaw), initial.position)
         handles.aerobat.set_body_state(plant_context, X_WB, SpatialVelocity(initial.angular_velocity, initial.velocity))
