@@ -4,6 +4,12 @@
                                      ├─ mux ─ P ─> plant desired state (PD-controlled cranks and regulators)
     commands ──> regulators ──[L, L̇]─┘
     plant ──body poses, spatial velocities──> aero ──spatial forces──> plant     (wind ──> aero)
+
+With control, the regulators' commands come from the collocation controller instead of a constant:
+
+    reference ──[roll, pitch]──────────────┐
+    plant ──state──> body_sensor ──body state, crank angle, air velocity──> controller ──Ω──> regulators
+    regulators ──[L, L̇]────────────────────┘
 """
 
 from __future__ import annotations
@@ -21,6 +27,10 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ma
 
 from aerobat_drake.aero import IndicialAero, add_indicial_aero
 from aerobat_drake.config import validate
+from aerobat_drake.controller import CollocationController
+from aerobat_drake.prediction import DEFAULT_MODEL_FILE, PredictionModel
+from aerobat_drake.reference import make_reference_source
+from aerobat_drake.sensors import BodySensor
 from aerobat_drake.generator import Generator
 from aerobat_drake.plant import AerobatPlant, add_aerobat
 from aerobat_drake.regulators import RegulatorActuators
@@ -36,15 +46,17 @@ class AerobatDiagram:
     generator: Generator
     regulators: RegulatorActuators
     aero: IndicialAero | None
+    controller: CollocationController | None
     loggers: dict[str, VectorLogSink]
     scenario: Scenario
 
 
 def build_diagram(scenario: Scenario) -> AerobatDiagram:
-    """Builds the diagram of `scenario`: plant, generator, regulators (with held commands) and loggers.
+    """Builds the diagram of `scenario`: plant, generator, regulators, aerodynamics, and either the
+    controller with its reference and sensor or held regulator commands; loggers of every signal.
 
-    Exported ports: ``regulator_commands`` is not exported when the commands are held; outputs
-    ``plant_state`` and ``regulator_state`` are exported for users who drive the diagram themselves.
+    Exported ports: input ``wind_velocity_W`` (with aerodynamics; `set_initial_state` fixes it to the
+    scenario's wind); outputs ``plant_state``, ``regulator_state`` and, with control, ``regulator_command``.
     """
     validate(scenario, "scenario")
     builder = DiagramBuilder()
@@ -52,8 +64,6 @@ def build_diagram(scenario: Scenario) -> AerobatDiagram:
     plant = aerobat.plant
     generator = builder.AddSystem(Generator(scenario.generator))
     regulators = builder.AddSystem(RegulatorActuators(scenario.regulators))
-    commands = builder.AddNamedSystem("regulator_commands", ConstantVectorSource(np.asarray(scenario.regulator_commands)))
-    builder.Connect(commands.get_output_port(), regulators.get_commanded_lengths_input_port())
     mux = builder.AddNamedSystem("set_point_mux", Multiplexer([4, 12]))
     builder.Connect(generator.get_crank_desired_state_output_port(), mux.get_input_port(0))
     builder.Connect(regulators.get_state_output_port(), mux.get_input_port(1))
@@ -71,20 +81,46 @@ def build_diagram(scenario: Scenario) -> AerobatDiagram:
         # The wind enters as an exported input that `simulate` fixes to the scenario's value: a fixed input
         # does not go stale when time advances (a ConstantVectorSource's output does, which would make the
         # aerodynamics recompute their kinematics at every integrator stage).
-        builder.ExportInput(aero.get_wind_velocity_input_port(), "wind_velocity_W")
+        wind_input = builder.ExportInput(aero.get_wind_velocity_input_port(), "wind_velocity_W")
         for name in ("strip_circulation", "strip_angle_of_attack"):
             loggers[name] = LogVectorOutput(aero.get_strip_output_port(name), builder, scenario.log_period)
         loggers["strip_bound_vortex_W"] = LogVectorOutput(aero.get_bound_vortex_output_port(), builder, scenario.log_period)
         loggers["strip_force_W"] = LogVectorOutput(aero.get_strip_force_output_port(), builder, scenario.log_period)
         loggers["aero_force_B"] = LogVectorOutput(aero.get_total_force_output_port(), builder, scenario.log_period)
         loggers["aero_moment_B"] = LogVectorOutput(aero.get_total_moment_output_port(), builder, scenario.log_period)
+    controller = None
+    if scenario.control:
+        if not scenario.plant.free_floating:
+            raise ValueError("scenario.control needs a free-floating body (scenario.plant.free_floating)")
+        model = PredictionModel.load(scenario.prediction_model or DEFAULT_MODEL_FILE, scenario.regulators,
+                                     scenario.generator)
+        controller = builder.AddNamedSystem("controller", CollocationController(model, scenario.controller))
+        sensor = builder.AddSystem(BodySensor(aerobat))
+        reference = builder.AddSystem(make_reference_source(scenario.reference, scenario.duration))
+        builder.Connect(plant.get_state_output_port(), sensor.get_plant_state_input_port())
+        if aero is not None:
+            builder.ConnectInput(wind_input, sensor.get_wind_velocity_input_port())
+        builder.Connect(sensor.GetOutputPort("body_state"), controller.body_state_input)
+        builder.Connect(sensor.GetOutputPort("crank_angle"), controller.crank_angle_input)
+        builder.Connect(sensor.GetOutputPort("air_velocity_B"), controller.air_velocity_input)
+        builder.Connect(regulators.get_state_output_port(), controller.regulator_state_input)
+        builder.Connect(reference.get_output_port(), controller.reference_input)
+        builder.Connect(controller.command_output, regulators.get_commanded_lengths_input_port())
+        loggers["reference"] = LogVectorOutput(reference.get_output_port(), builder, scenario.log_period)
+        loggers["regulator_command"] = LogVectorOutput(controller.command_output, builder, scenario.log_period)
+        loggers["solve_statistics"] = LogVectorOutput(controller.statistics_output, builder, scenario.log_period)
+        builder.ExportOutput(controller.command_output, "regulator_command")
+    else:
+        commands = builder.AddNamedSystem("regulator_commands",
+                                          ConstantVectorSource(np.asarray(scenario.regulator_commands)))
+        builder.Connect(commands.get_output_port(), regulators.get_commanded_lengths_input_port())
     for name, logger in loggers.items():
         logger.set_name(f"{name}_logger")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(regulators.get_state_output_port(), "regulator_state")
     diagram = builder.Build()
     diagram.set_name("aerobat")
-    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, loggers, scenario)
+    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, controller, loggers, scenario)
 
 
 def set_initial_state(handles: AerobatDiagram, root_context) -> None:

@@ -15,10 +15,13 @@ from pydrake.systems.analysis import SimulatorConfig
 
 from aerobat_drake.config import check_choice, check_length, check_positive, check_range, load_typed
 from aerobat_drake.aero import AeroConfig
+from aerobat_drake.controller import ControllerConfig
 from aerobat_drake.generator import GeneratorConfig
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
 from aerobat_drake.plant import PlantConfig
+from aerobat_drake.reference import ReferenceConfig
 from aerobat_drake.regulators import RegulatorConfig
+from aerobat_drake.trim import TrimConfig
 
 
 @dataclasses.dataclass
@@ -57,8 +60,17 @@ class Scenario:
     aerodynamics: bool = True
     """Include Σ_Aero (False: the plant flaps in vacuum, for bench tests of the linkage)."""
     aero: AeroConfig = dataclasses.field(default_factory=AeroConfig)
+    trim: TrimConfig = dataclasses.field(default_factory=TrimConfig)
+    """The trim search (scripts/trim.py) that produces the default initial condition."""
     wind: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
     """Uniform wind velocity in W, m/s."""
+    control: bool = True
+    """Close the loop with the collocation controller (False: the regulators hold `regulator_commands`)."""
+    controller: ControllerConfig = dataclasses.field(default_factory=ControllerConfig)
+    reference: ReferenceConfig = dataclasses.field(default_factory=ReferenceConfig)
+    prediction_model: str = ""
+    """The controller's identified prediction model (JSON, scripts/identify_prediction_model.py); empty:
+    the one shipped in aerobat_drake/models."""
     regulator_commands: list[float] = dataclasses.field(default_factory=lambda: list(np.tile(NOMINAL_REGULATOR_LENGTHS, 2)))
     """Held regulator commands when the scenario has no controller, m."""
     log_period: float = 1e-3

@@ -2,6 +2,7 @@
 # in vacuum (a bench test of the linkage). Every value not given here takes the code's default.
 duration: 1.0
 aerodynamics: false
+control: false
 plant:
   free_floating: false
   time_step: 1.0e-4

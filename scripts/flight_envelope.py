@@ -17,26 +17,16 @@ Prints one table per model and the conditions with thrust >= 0 and lift >= weigh
 thrust >= 0 and 0.9 <= lift/weight < 1); writes all the numbers as JSON (atomically).
 """
 
-from __future__ import annotations
-
 import argparse
 import dataclasses
-import json
 import math
-import os
-import tempfile
 import time
 
-import numpy as np
-import scipy.linalg
-from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.math import SpatialVelocity
-
-from aerobat_drake.aero import (ROBOT_BODY_INDEX, AeroConfig, IndicialAero, PrescribedFlapping,
-                                robot_strip_geometry)
+from aerobat_drake.aero import AeroConfig, PrescribedFlapping
+from aerobat_drake.io import write_json_atomically
 from aerobat_drake.model_file import ModelConfig
+from aerobat_drake.trim import GRAVITY, cycle_average
 
-GRAVITY = 9.81
 SPEEDS = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
 PITCHES_DEG = [-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0]
 
@@ -51,56 +41,19 @@ MODELS = {
 """Model variants: Wagner + lifting line unless named; every one with the drag fit and ρ = 1.225."""
 
 
-def cycle_average(config: AeroConfig, speed: float, pitch_up_deg: float, motion: PrescribedFlapping) -> dict:
-    """Cycle-averaged force (W) and moment (B, about the CoM) of the periodic response at the gait samples
-    of `motion` (its body pose and velocity are set here), and extremes."""
-    X_WB0 = RigidTransform(RotationMatrix.MakeYRotation(-math.radians(pitch_up_deg)), np.zeros(3))
-    motion.X_WB0, motion.V_WB = X_WB0, SpatialVelocity(np.zeros(3), [speed, 0.0, 0.0])
-    samples = len(motion.sample_times)
-    aero = IndicialAero(robot_strip_geometry(config.strips, ROBOT_BODY_INDEX), config, motion.mass_model)
-    context = aero.CreateDefaultContext()
-    n = 2 * aero.strips.count
-    dt = motion.period / samples
-    steps, inputs = [], []
-    for t in motion.sample_times:
-        context.SetTime(t)
-        poses, velocities = motion(t)
-        aero.get_body_poses_input_port().FixValue(context, poses)
-        aero.get_body_spatial_velocities_input_port().FixValue(context, velocities)
-        ss = aero.state_space(context)
-        augmented = np.zeros((n + 1, n + 1))
-        augmented[:n, :n] = ss.A
-        augmented[:n, n] = ss.B @ ss.y1
-        step = scipy.linalg.expm(augmented * dt)
-        steps.append((step[:n, :n], step[:n, n]))
-        inputs.append((poses, velocities))
-    monodromy, particular = np.eye(n), np.zeros(n)
-    for phi, gamma in steps:
-        monodromy, particular = phi @ monodromy, phi @ particular + gamma
-    xi = np.linalg.solve(np.eye(n) - monodromy, particular)
-    R_WB = X_WB0.rotation().matrix()
-    forces, moments, alphas = [], [], []
-    for t, (poses, velocities), (phi, gamma) in zip(motion.sample_times, inputs, steps):
-        context.SetTime(t)
-        aero.get_body_poses_input_port().FixValue(context, poses)
-        aero.get_body_spatial_velocities_input_port().FixValue(context, velocities)
-        context.SetContinuousState(xi)
-        forces.append(R_WB @ aero.get_total_force_output_port().Eval(context))
-        moments.append(aero.get_total_moment_output_port().Eval(context))
-        alphas.append(aero.get_strip_output_port("strip_angle_of_attack").Eval(context))
-        xi = phi @ xi + gamma
-    forces, moments = np.array(forces), np.array(moments)
+def envelope_row(config: AeroConfig, speed: float, pitch_up_deg: float, motion: PrescribedFlapping) -> dict:
+    """One condition of the table (nose-up pitch in degrees at this edge)."""
+    average = cycle_average(config, motion, speed, -math.radians(pitch_up_deg))
     weight = ModelConfig().total_mass * GRAVITY
     return {
         "speed": speed, "pitch_up_deg": pitch_up_deg,
-        "thrust_N": float(forces[:, 0].mean()),
-        "lift_N": float(forces[:, 2].mean()),
-        "lift_over_weight": float(forces[:, 2].mean() / weight),
-        "side_force_N": float(forces[:, 1].mean()),
-        "pitch_moment_nose_up_Nm": float(-moments[:, 1].mean()),
-        "peak_force_N": float(np.linalg.norm(forces, axis=1).max()),
-        "max_abs_alpha_deg": float(np.degrees(np.abs(np.array(alphas))).max()),
-        "periodicity_residual": float(np.linalg.norm(xi - np.linalg.solve(np.eye(n) - monodromy, particular))),
+        "thrust_N": average.thrust,
+        "lift_N": average.lift,
+        "lift_over_weight": average.lift / weight,
+        "side_force_N": average.side_force,
+        "pitch_moment_nose_up_Nm": -average.pitch_moment,
+        "peak_force_N": average.peak_force,
+        "max_abs_alpha_deg": math.degrees(average.max_abs_alpha),
     }
 
 
@@ -129,7 +82,7 @@ def main() -> None:
     for name in args.models:
         config = MODELS[name]
         start = time.perf_counter()
-        rows = [cycle_average(config, u, p, motion) for u in SPEEDS for p in PITCHES_DEG]
+        rows = [envelope_row(config, u, p, motion) for u in SPEEDS for p in PITCHES_DEG]
         feasible = [r for r in rows if r["thrust_N"] >= 0.0 and r["lift_over_weight"] >= 1.0]
         nearly = [r for r in rows if r["thrust_N"] >= 0.0 and 0.9 <= r["lift_over_weight"] < 1.0]
         results["models"][name] = {"config": dataclasses.asdict(config) | {"strips": "default"},
@@ -155,10 +108,7 @@ def main() -> None:
             print(" thrust >= 0 with 0.9 <= lift/weight < 1 at: " + ", ".join(
                 f"(U {r['speed']}, pitch {r['pitch_up_deg']:+.0f}°: T {r['thrust_N'] * 1e3:+.1f} mN, "
                 f"L/W {r['lift_over_weight']:.2f})" for r in nearly))
-    directory = os.path.dirname(os.path.abspath(args.output))
-    with tempfile.NamedTemporaryFile("w", dir=directory, delete=False, suffix=".tmp") as f:
-        json.dump(results, f, indent=1)
-    os.replace(f.name, args.output)
+    write_json_atomically(args.output, results)
     print(f"\nwrote {args.output}")
 
 

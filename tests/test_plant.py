@@ -18,7 +18,7 @@ HIGH = [s.maximum for s in REGULATOR_STROKES]
 
 def run(duration, lengths=NOMINAL, free_floating=False, time_step=1e-4):
     scenario = Scenario(duration=duration, plant=PlantConfig(free_floating=free_floating, time_step=time_step),
-                        aerodynamics=False,
+                        aerodynamics=False, control=False,
                         initial=InitialCondition(regulator_lengths=list(lengths)), regulator_commands=list(lengths))
     handles = build_diagram(scenario)
     result = simulate(handles)

@@ -82,7 +82,7 @@ def test_plant_prismatic_joint_follows_the_servo():
     command = NOMINAL.copy()
     command[1] += 2e-3  # left L5a
     command[5] -= 1e-3  # right L5b
-    scenario = Scenario(duration=0.08, plant=PlantConfig(free_floating=False), aerodynamics=False,
+    scenario = Scenario(duration=0.08, plant=PlantConfig(free_floating=False), aerodynamics=False, control=False,
                         regulator_commands=list(command))
     handles = build_diagram(scenario)
     result = simulate(handles)
@@ -98,7 +98,7 @@ def test_plant_prismatic_joint_follows_the_servo():
 def test_plant_joint_stops_at_the_stroke_limit():
     command = NOMINAL.copy()
     command[0] = 0.05  # left L3b, far beyond its stroke
-    scenario = Scenario(duration=0.15, plant=PlantConfig(free_floating=False), aerodynamics=False,
+    scenario = Scenario(duration=0.15, plant=PlantConfig(free_floating=False), aerodynamics=False, control=False,
                         regulator_commands=list(command))
     handles = build_diagram(scenario)
     result = simulate(handles)
