@@ -139,7 +139,7 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
     mean evaluation count for the hand-built program with SNOPT (the closed loop that makes the
     sequence: a 15° roll step at 0.05 s on the identified prediction model, 200 Hz, warm-started from
     the shifted previous solution), the same problems with IPOPT, and Drake's DirectCollocation with
-    SNOPT on every `dircol_every`-th problem (same initial guesses), plus SNOPT's failures."""
+    SNOPT on every `dircol_every`-th problem (same initial guesses), and each one's failures."""
     import math
 
     import numpy as np
@@ -177,17 +177,20 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
         y, phase = end[:NUM_STATES], end[NUM_STATES]
 
     ipopt = CollocationProgram(model, config, "ipopt")
-    ipopt_times, ipopt_evals = [], []
+    ipopt_times, ipopt_evals, ipopt_failures = [], [], 0
     for y0, phase0, reference, guess in problems:
         solution = ipopt.solve(y0, phase0, reference, guess=guess)
         ipopt_times.append(solution.wall_time)
         ipopt_evals.append(solution.evaluations)
-    dircol_times = []
+        ipopt_failures += not solution.success
+    dircol_times, dircol_failures = [], 0
     for y0, phase0, reference, guess in problems[::dircol_every]:
         states = guess[:NUM_STATES * n].reshape(n, NUM_STATES)
         commands = guess[NUM_STATES * n:(NUM_STATES + NUM_REGULATORS) * n].reshape(n, NUM_REGULATORS)
         start = CollocationSolution(states, commands, float(guess[-1]), True, 0, 0.0, 0.0, 0, "guess")
-        dircol_times.append(solve_direct_collocation(model, config, y0, phase0, reference, guess=start).wall_time)
+        solution = solve_direct_collocation(model, config, y0, phase0, reference, guess=start)
+        dircol_times.append(solution.wall_time)
+        dircol_failures += not solution.success
 
     def summary(prefix, times, evals=None):
         ms = 1e3 * np.asarray(times)
@@ -198,7 +201,8 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
             out[f"{prefix}_mean_evaluations"] = float(np.mean(evals))
         return out
 
-    result = {"controller_final_roll_deg": float(np.degrees(y[12])), "snopt_failures": failures}
+    result = {"controller_final_roll_deg": float(np.degrees(y[12])), "snopt_failures": failures,
+              "ipopt_failures": ipopt_failures, "dircol_failures": dircol_failures}
     result.update(summary("snopt", snopt_times, snopt_evals))
     result.update(summary("ipopt", ipopt_times, ipopt_evals))
     result.update(summary("dircol", dircol_times))

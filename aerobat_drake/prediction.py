@@ -23,7 +23,7 @@ F has three parts:
 The moment map is a phase-dependent linearisation of the moment about the CoM, expressed in B:
 
     M(φ, x) = Σ_k b_k(φ) · C_k · ψ(x),   x = [d = L − L_nom (6), L̇ (6), ω_B (3), v_B − v_B0 (3)],
-    ψ(x) = [1, N_j,i(d_j) for each regulator j and level i ≠ 0, d_i d_j for the 3 pairs of each wing,
+    ψ(x) = [1, N_j,i(d_j) for each regulator j and level i ≠ 0, P_w,m(u) interactions within each wing,
             L̇, ω_B, v_B − v_B0]
 
 with b(φ) = [1, cos φ, sin φ, …, cos Kφ, sin Kφ] a truncated Fourier basis of K harmonics in the crank
@@ -31,8 +31,9 @@ angle, and v_B the body's velocity relative to the air, expressed in B (m/s), v_
 trim value. Each regulator length enters through N_j,i, the natural cubic cardinal splines on levels
 d_j,i spanning its stroke (N_j,i(d_j,l) = δ_il), because the moment is far from linear over the strokes
 (it saturates; L3b's nominal value sits 0.8 mm above its lower limit); the other inputs enter linearly,
-and the only products of two inputs are those of the regulators of one wing (the three regulators of a
-wing interact in their linkage). The coefficients C_k (3 × F each) are fitted by least
+and the only interactions are those of the three regulators of one wing, which act together on its
+linkage: the monomials P_w,m of degree 2 and 3 in u = d/s (s the half-strokes) that involve at least two
+of them (:data:`WING_MONOMIALS`). The coefficients C_k (3 × F each) are fitted by least
 squares (:func:`fit_moment_map`) to
 moments sampled from the project's full model by ``scripts/identify_prediction_model.py``, which writes
 them, with the inertia, the nominal lengths and the fit residuals, to a versioned JSON file
@@ -43,12 +44,14 @@ are recorded in the file.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 import scipy.linalg
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
 from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
@@ -70,7 +73,7 @@ STATE_NAMES = tuple(
     + ["roll", "pitch", "wx_B", "wy_B", "wz_B"]
 )
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 DEFAULT_MODEL_FILE = Path(__file__).parent / "models" / "prediction_model.json"
 
 LENGTHS_NOMINAL = np.concatenate([NOMINAL_REGULATOR_LENGTHS, NOMINAL_REGULATOR_LENGTHS])
@@ -104,10 +107,54 @@ def fourier_basis_derivative(phase, harmonics: int) -> np.ndarray:
     return derivative
 
 
-WING_PAIRS = ((0, 1), (0, 2), (1, 2), (3, 4), (3, 5), (4, 5))
-"""Pairs (i, j) of regulators of one wing whose product d_i d_j is a feature of the moment map."""
-_PAIR_I = np.array([i for i, _ in WING_PAIRS])
-_PAIR_J = np.array([j for _, j in WING_PAIRS])
+WING_MONOMIALS = ((1, 1, 0), (1, 0, 1), (0, 1, 1), (2, 1, 0), (1, 2, 0), (2, 0, 1), (1, 0, 2), (0, 2, 1), (0, 1, 2),
+                  (1, 1, 1))
+"""Exponents of (u_L3b, u_L5a, u_L5b) of one wing in the interaction features (each wing has all ten)."""
+INTERACTION_SCALE = 0.5 * (LENGTHS_MAX - LENGTHS_MIN)
+"""s, the half-strokes that normalise the interaction monomials (u = d/s), m."""
+_EXPONENTS = np.zeros((2 * len(WING_MONOMIALS), NUM_REGULATORS), dtype=int)
+for _w in range(2):
+    _EXPONENTS[_w * len(WING_MONOMIALS):(_w + 1) * len(WING_MONOMIALS), 3 * _w:3 * _w + 3] = WING_MONOMIALS
+NUM_INTERACTIONS = _EXPONENTS.shape[0]
+
+
+def interactions(d, limits=None) -> tuple[np.ndarray, np.ndarray]:
+    """The interaction monomials P(u) for a batch d (N, 6): values (N, 20) and ∂P/∂d (N, 20, 6).
+
+    u = d̃/s with d̃ = c·tanh(d/c) (c = `limits`, m; no saturation if None): beyond the lengths at which
+    they were identified the interactions level off instead of growing as cubics.
+    """
+    d = np.atleast_2d(d)
+    if limits is None:
+        squashed, squash_slope = d, np.ones_like(d)
+    else:
+        th = np.tanh(d / limits)
+        squashed, squash_slope = limits * th, 1.0 - th * th
+    u = squashed / INTERACTION_SCALE
+    powers = u[:, None, :] ** _EXPONENTS[None]  # (N, 20, 6)
+    values = np.prod(powers, axis=2)
+    slopes = np.zeros(values.shape + (NUM_REGULATORS,))
+    for j in range(NUM_REGULATORS):
+        e = _EXPONENTS[:, j]
+        others = np.prod(np.delete(powers, j, axis=2), axis=2)
+        slopes[:, :, j] = (e * u[:, j:j + 1] ** np.maximum(e - 1, 0) * others
+                           * (squash_slope[:, j:j + 1] / INTERACTION_SCALE[j]))
+    return values, slopes
+
+
+def _interactions_generic(d, limits=None) -> np.ndarray:
+    """P(u) for one d (6) of float or AutoDiffXd scalars."""
+    if limits is not None:
+        d = [limits[j] * np.tanh(d[j] / limits[j]) for j in range(NUM_REGULATORS)]
+    u = [d[j] / INTERACTION_SCALE[j] for j in range(NUM_REGULATORS)]
+    out = []
+    for row in _EXPONENTS:
+        term = 1.0
+        for j, e in enumerate(row):
+            for _ in range(e):
+                term = term * u[j]
+        out.append(term)
+    return np.array(out)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,9 +167,17 @@ class LengthSplines:
     """
 
     levels: tuple
+    interaction_limits: np.ndarray | None = None
+    """c (6, m): the saturation lengths of the interaction features (:func:`interactions`)."""
 
     def __post_init__(self):
         from scipy.interpolate import CubicSpline
+
+        if self.interaction_limits is not None:
+            limits = np.asarray(self.interaction_limits, dtype=float).reshape(NUM_REGULATORS)
+            if not np.all(limits > 0):
+                raise ValueError(f"interaction limits must be > 0, got {limits.tolist()}")
+            object.__setattr__(self, "interaction_limits", limits)
 
         levels = tuple(np.asarray(lv, dtype=float) for lv in self.levels)
         if len(levels) != NUM_REGULATORS:
@@ -185,9 +240,9 @@ class LengthSplines:
 class MomentMap:
     """M(φ, x) = Σ_k b_k(φ) C_k ψ(x): moment about the robot CoM in B (N·m).
 
-    ψ = [1, N (the `splines` features of d = L − L_nom), d_i d_j (:data:`WING_PAIRS`), L̇ (6), ω_B (3),
+    ψ = [1, N (the `splines` features of d = L − L_nom), P (:func:`interactions`), L̇ (6), ω_B (3),
     v_B − v_B0 (3)]; `coefficients` has shape (2K+1, 3, num_features): column 0 is M0(φ), then the
-    moments at the spline levels (N·m), the pair gains (N·m/m²), then the gains on L̇, ω_B and v_B
+    moments at the spline levels and of the interactions (N·m), then the gains on L̇, ω_B and v_B
     (N·m per m/s, per rad/s, per m/s).
     """
 
@@ -196,7 +251,7 @@ class MomentMap:
 
     def __post_init__(self):
         c = np.asarray(self.coefficients, dtype=float)
-        nf = 1 + self.splines.count + len(WING_PAIRS) + 12
+        nf = 1 + self.splines.count + NUM_INTERACTIONS + 12
         if c.ndim != 3 or c.shape[0] % 2 != 1 or c.shape[1:] != (3, nf):
             raise ValueError(f"moment map coefficients must have shape (2K+1, 3, {nf}), got {c.shape}")
         if not np.all(np.isfinite(c)):
@@ -227,8 +282,8 @@ class MomentMap:
         """(ψ(x), dN/dd_j) for a batch x (N, 18): (N, num_features) and (N, splines.count)."""
         x = np.atleast_2d(x)
         values, slopes = self.splines.evaluate(x[:, 0:6])
-        pairs = x[:, _PAIR_I] * x[:, _PAIR_J]
-        return np.column_stack([np.ones(x.shape[0]), values, pairs, x[:, 6:18]]), slopes
+        products = interactions(x[:, 0:6], self.splines.interaction_limits)[0]
+        return np.column_stack([np.ones(x.shape[0]), values, products, x[:, 6:18]]), slopes
 
     def moment(self, phase, x) -> np.ndarray:
         """M for each (φ, x): x of shape (N, 18), result (N, 3)."""
@@ -240,10 +295,9 @@ class MomentMap:
         basis = np.concatenate([[1.0], np.ravel(np.column_stack([np.cos(k * phase), np.sin(k * phase)]))])
         m = np.tensordot(basis, self.coefficients, axes=(0, 0))
         x = np.asarray(x)
-        nl, npair = self.splines.count, len(WING_PAIRS)
-        pairs = np.array([x[i] * x[j] for i, j in WING_PAIRS])
-        return (m[:, 0] + m[:, 1:1 + nl] @ self.splines.evaluate_generic(x[0:6]) + m[:, 1 + nl:1 + nl + npair] @ pairs
-                + m[:, 1 + nl + npair:] @ x[6:18])
+        nl, ni = self.splines.count, NUM_INTERACTIONS
+        return (m[:, 0] + m[:, 1:1 + nl] @ self.splines.evaluate_generic(x[0:6])
+                + m[:, 1 + nl:1 + nl + ni] @ _interactions_generic(x[0:6], self.splines.interaction_limits) + m[:, 1 + nl + ni:] @ x[6:18])
 
 
 def fit_moment_map(phase, x, moment, harmonics: int, splines: LengthSplines) -> tuple[MomentMap, dict]:
@@ -267,7 +321,7 @@ def fit_moment_map(phase, x, moment, harmonics: int, splines: LengthSplines) -> 
     if x.shape != (n, NUM_MOMENT_INPUTS) or moment.shape != (n, 3):
         raise ValueError(f"need phase (N,), x (N, {NUM_MOMENT_INPUTS}), moment (N, 3); got "
                          f"{phase.shape}, {x.shape}, {moment.shape}")
-    probe = MomentMap(np.zeros((1, 3, 13 + splines.count + len(WING_PAIRS))), splines)
+    probe = MomentMap(np.zeros((1, 3, 13 + splines.count + NUM_INTERACTIONS)), splines)
     regressors = probe.features(x)[0]
     nf = regressors.shape[1]
     basis = fourier_basis(phase, harmonics)
@@ -304,7 +358,7 @@ def fit_moment_map_on_grid(phases, points, moments, harmonics: int, splines: Len
     moments = np.asarray(moments, dtype=float)
     if moments.shape != (points.shape[0], phases.size, 3):
         raise ValueError(f"need moments of shape (P, N, 3) = ({points.shape[0]}, {phases.size}, 3), got {moments.shape}")
-    probe = MomentMap(np.zeros((1, 3, 13 + splines.count + len(WING_PAIRS))), splines)
+    probe = MomentMap(np.zeros((1, 3, 13 + splines.count + NUM_INTERACTIONS)), splines)
     psi = probe.features(points)[0]  # (P, F)
     basis = fourier_basis(phases, harmonics)  # (N, B)
     per_phase = np.linalg.pinv(psi) @ moments.reshape(points.shape[0], -1)  # (F, N·3)
@@ -446,15 +500,11 @@ class PredictionModel:
         # d(ω × Iω)/dω = [ω]× I − [Iω]×
         d_gyro = _skew(w) @ self.inertia - _skew(iw)
         nl = self.moment_map.splines.count
-        r0 = 1 + nl + len(WING_PAIRS)
-        # ∂M/∂[d, L̇, ω]: the splines' slopes summed per regulator, the within-wing products, the linear gains.
-        pair_slopes = np.zeros((n, len(WING_PAIRS), 6))
-        rows = np.arange(len(WING_PAIRS))
-        pair_slopes[:, rows, _PAIR_I] = x[:, _PAIR_J]
-        pair_slopes[:, rows, _PAIR_J] += x[:, _PAIR_I]
+        r0 = 1 + nl + NUM_INTERACTIONS
+        # ∂M/∂[d, L̇, ω]: the splines' slopes summed per regulator, the interactions, the linear gains.
         gain = np.empty((n, 3, 15))
         gain[:, :, 0:6] = ((m[:, :, 1:1 + nl] * slopes[:, None, :]) @ self._spline_owner
-                           + m[:, :, 1 + nl:r0] @ pair_slopes)
+                           + m[:, :, 1 + nl:r0] @ interactions(x[:, 0:6], self.moment_map.splines.interaction_limits)[1])
         gain[:, :, 6:12] = m[:, :, r0:r0 + 6]
         gain[:, :, 12:15] = m[:, :, r0 + 6:r0 + 9] - d_gyro
         gain = self._inertia_inverse @ gain
@@ -507,6 +557,8 @@ class PredictionModel:
             "lengths_nominal_m": self.lengths_nominal.tolist(),
             "air_velocity_nominal_B_mps": self.air_velocity_nominal.tolist(),
             "length_levels_m": [lv.tolist() for lv in self.moment_map.splines.levels],
+            "interaction_limits_m": (None if self.moment_map.splines.interaction_limits is None
+                                     else self.moment_map.splines.interaction_limits.tolist()),
             "moment_map_coefficients": self.moment_map.coefficients.tolist(),
             "metadata": metadata if metadata is not None else self.metadata,
         }
@@ -543,7 +595,8 @@ class PredictionModel:
         try:
             return cls(
                 moment_map=MomentMap(np.array(data["moment_map_coefficients"]),
-                                     LengthSplines(tuple(np.array(lv) for lv in data["length_levels_m"]))),
+                                     LengthSplines(tuple(np.array(lv) for lv in data["length_levels_m"]),
+                                                   data.get("interaction_limits_m"))),
                 inertia=np.array(data["inertia_B_kgm2"]),
                 natural_frequency=regulators.natural_frequency,
                 damping_ratio=regulators.damping_ratio,
@@ -570,7 +623,8 @@ def _skew(w: np.ndarray) -> np.ndarray:
 
 @TemplateSystem.define("PredictionSystem_")
 def PredictionSystem_(T):
-    """The prediction model as an autonomous continuous system (AutoDiffXd- and Expression-capable).
+    """The prediction model as an autonomous continuous system (double and AutoDiffXd; the AutoDiffXd
+    derivatives carry the analytic Jacobians of :meth:`PredictionModel.derivatives_and_jacobians`).
 
     State (18): [Y (17), φ (crank angle, rad)] with φ̇ = 2πf. Input port `regulator_command`: Ω (6), m.
     Output port `state`: the state (18). The air-relative velocity v_B is fixed at construction (m/s, B).
@@ -593,8 +647,22 @@ def PredictionSystem_(T):
         def DoCalcTimeDerivatives(self, context, derivatives):
             x = context.get_continuous_state_vector().CopyToVector()
             command = self.command_input.Eval(context)
-            f = self.model.derivatives_generic(x[:NUM_STATES], command, x[NUM_STATES], self.air_velocity_B)
+            if T == AutoDiffXd:
+                f = self._autodiff_derivatives(x, command)
+            else:
+                f = self.model.derivatives_generic(x[:NUM_STATES], command, x[NUM_STATES], self.air_velocity_B)
             derivatives.get_mutable_vector().SetFromVector(np.concatenate([f, [self.model.phase_rate]]))
+
+        def _autodiff_derivatives(self, x, command):
+            """F with its gradient from the analytic Jacobians (chain rule through x's and Ω's derivatives)."""
+            xv, uv = ExtractValue(x).ravel(), ExtractValue(command).ravel()
+            gx, gu = ExtractGradient(x), ExtractGradient(command)
+            f, fy, fu, fphi = self.model.derivatives_and_jacobians(xv[None, :NUM_STATES], uv[None], [xv[NUM_STATES]],
+                                                                   self.air_velocity_B)
+            gradient = np.column_stack([fy[0], fphi[0]]) @ gx if gx.size else np.zeros((NUM_STATES, 0))
+            if gu.size:
+                gradient = gradient + fu @ gu if gradient.size else fu @ gu
+            return InitializeAutoDiff(f[0], gradient).ravel()
 
         def _copy_state(self, context, output):
             output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
@@ -625,9 +693,11 @@ class IdentificationConfig:
     """Central-difference steps of x = [L − L_nom (m), L̇ (m/s), ω_B (rad/s), v_B − v_B0 (m/s)]."""
     stroke_fractions: list[float] = dataclasses.field(default_factory=lambda: [0.02, 0.15, 0.35, 0.6, 0.8, 0.98])
     """Each regulator alone is also set to these fractions of its stroke (the spline levels)."""
-    pair_fraction: float = 0.4
-    """Pairs of regulators of one wing are also set together to this fraction of the way from nominal to
-    each end of their strokes (4 combinations per pair, for the d_i d_j terms)."""
+    joint_reach: float = 0.15
+    """The three regulators of each wing are also set together to every combination of {−r, 0, +r} of the
+    way from nominal to each end of their strokes that moves at least two of them (20 per wing, for the
+    interaction terms). The interactions are fitted near nominal: a reach of 0.4 halves the accuracy
+    there (tested at 1–1.5 mm) for little gain farther out."""
 
     def validate(self, path: str) -> None:
         from aerobat_drake.config import check_length, check_positive, check_range
@@ -644,7 +714,7 @@ class IdentificationConfig:
             check_positive(f"{path}.steps[{i}]", s)
         for i, f in enumerate(self.stroke_fractions):
             check_range(f"{path}.stroke_fractions[{i}]", f, 0.0, 1.0)
-        check_range(f"{path}.pair_fraction", self.pair_fraction, 0.0, 1.0)
+        check_range(f"{path}.joint_reach", self.joint_reach, 0.0, 1.0)
 
 
 class FullModelMoments:
@@ -776,7 +846,7 @@ class FullModelMoments:
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(points (P, 18), moments (P, samples, 3)): the periodic moment over the cycle (at `phases`) of
-        every point of :func:`sample_points` (85 cycles by default)."""
+        every point of :func:`sample_points` (105 cycles by default)."""
         points = np.array(sample_points(self.config, self.regulators.stroke_limits()))
         return points, np.stack([self.cycle_moments(x) for x in points])
 
@@ -797,9 +867,17 @@ def length_levels(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MA
     return tuple(out)
 
 
+def interaction_limits(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX)) -> np.ndarray:
+    """c = 1.5 × the farthest joint sample of each regulator from nominal (m): the interactions saturate
+    beyond the region where they were identified."""
+    lower, upper = strokes
+    return 1.5 * config.joint_reach * np.maximum(upper - LENGTHS_NOMINAL, LENGTHS_NOMINAL - lower)
+
+
 def sample_points(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX)) -> list[np.ndarray]:
     """The identification's moment-map inputs x: the nominal point, ± each input in turn (central
-    differences) and each regulator alone at its other :func:`length_levels`."""
+    differences), each regulator alone at its other :func:`length_levels`, and the regulators of each
+    wing together (`joint_reach`)."""
     steps = np.asarray(config.steps, dtype=float)
     points = [np.zeros(NUM_MOMENT_INPUTS)]
     for j in range(NUM_MOMENT_INPUTS):
@@ -814,13 +892,15 @@ def sample_points(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MA
                 x[j] = d
                 points.append(x)
     lower, upper = strokes
-    reach = (config.pair_fraction * (upper - LENGTHS_NOMINAL), config.pair_fraction * (lower - LENGTHS_NOMINAL))
-    for i, j in WING_PAIRS:
-        for di in reach:
-            for dj in reach:
-                x = np.zeros(NUM_MOMENT_INPUTS)
-                x[i], x[j] = di[i], dj[j]
-                points.append(x)
+    for w in range(2):
+        for signs in itertools.product((-1, 0, 1), repeat=3):
+            if sum(1 for sign in signs if sign) < 2:
+                continue
+            x = np.zeros(NUM_MOMENT_INPUTS)
+            for j, sign in zip(range(3 * w, 3 * w + 3), signs):
+                end = upper[j] if sign > 0 else lower[j]
+                x[j] = config.joint_reach * (end - LENGTHS_NOMINAL[j]) if sign else 0.0
+            points.append(x)
     return points
 
 
@@ -855,7 +935,8 @@ def identify(sampler: FullModelMoments | None = None) -> tuple[PredictionModel, 
     sampler = sampler if sampler is not None else FullModelMoments()
     cfg = sampler.config
     points, moments = sampler.samples()
-    splines = LengthSplines(length_levels(cfg, sampler.regulators.stroke_limits()))
+    strokes = sampler.regulators.stroke_limits()
+    splines = LengthSplines(length_levels(cfg, strokes), interaction_limits(cfg, strokes))
     moment_map, stats = fit_moment_map_on_grid(sampler.phases, points, moments, cfg.harmonics, splines)
     lower, upper = sampler.regulators.stroke_limits()
     model = PredictionModel(

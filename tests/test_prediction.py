@@ -23,7 +23,9 @@ from aerobat_drake.generator import GeneratorConfig
 from aerobat_drake.kinematics import ArmwingGeometry, armwing_rates, solve_armwing
 from aerobat_drake.prediction import (
     DEFAULT_MODEL_FILE,
+    FORMAT_VERSION,
     LENGTHS_NOMINAL,
+    NUM_INTERACTIONS,
     NUM_MOMENT_INPUTS,
     NUM_STATES,
     MomentMap,
@@ -35,6 +37,7 @@ from aerobat_drake.prediction import (
     fit_moment_map,
     fit_moment_map_on_grid,
     fourier_basis,
+    interaction_limits,
     length_levels,
     sample_points,
 )
@@ -115,7 +118,7 @@ FIXTURE_INERTIA = np.diag([1.0e-4, 5.0e-5, 1.2e-4])
 STEPS = np.array([5e-4] * 6 + [0.02] * 6 + [0.5] * 3 + [0.2] * 3)
 """Central-difference steps of the 18 moment-map inputs (m, m/s, rad/s, m/s)."""
 FIXTURE_IDENTIFICATION = IdentificationConfig(steps=STEPS.tolist(), stroke_fractions=[0.05, 0.3, 0.6, 0.95],
-                                              pair_fraction=0.15)
+                                              joint_reach=0.15)
 
 
 FIXTURE_PHASES = -math.pi / 2 + 2 * math.pi * np.arange(24) / 24
@@ -143,7 +146,7 @@ def strip_samples():
 def strip_prediction_model(harmonics: int = 10, natural_frequency: float = 100.0, damping_ratio: float = 1.0):
     """A PredictionModel identified from the strip model (fixture), and the fit statistics."""
     points, moments = strip_samples()
-    splines = LengthSplines(length_levels(FIXTURE_IDENTIFICATION))
+    splines = LengthSplines(length_levels(FIXTURE_IDENTIFICATION), interaction_limits(FIXTURE_IDENTIFICATION))
     moment_map, stats = fit_moment_map_on_grid(FIXTURE_PHASES, points, moments, harmonics, splines)
     model = PredictionModel(moment_map=moment_map, inertia=FIXTURE_INERTIA, natural_frequency=natural_frequency,
                             damping_ratio=damping_ratio, crank_frequency=FLAP_FREQUENCY,
@@ -154,12 +157,12 @@ def strip_prediction_model(harmonics: int = 10, natural_frequency: float = 100.0
 
 # ---------------------------------------------------------------- helpers
 
-SPLINES = LengthSplines(length_levels(IdentificationConfig()))
+SPLINES = LengthSplines(length_levels(IdentificationConfig()), interaction_limits(IdentificationConfig()))
 
 
 def _random_map(harmonics: int, seed: int, scale: float = 1e-3) -> MomentMap:
     rng = np.random.default_rng(seed)
-    return MomentMap(scale * rng.normal(size=(2 * harmonics + 1, 3, 13 + SPLINES.count + 6)), SPLINES)
+    return MomentMap(scale * rng.normal(size=(2 * harmonics + 1, 3, 13 + SPLINES.count + NUM_INTERACTIONS)), SPLINES)
 
 
 def _random_model(seed: int = 0, inertia=None) -> PredictionModel:
@@ -218,7 +221,7 @@ def test_torque_free_body_conserves_angular_momentum_and_energy():
     """(c) With M ≡ 0, I ω̇ + ω × Iω = 0 keeps |Iω| and ½ωᵀIω (Euler's equations)."""
     from scipy.integrate import solve_ivp
 
-    zero = MomentMap(np.zeros((3, 3, 13 + SPLINES.count + 6)), SPLINES)
+    zero = MomentMap(np.zeros((3, 3, 13 + SPLINES.count + NUM_INTERACTIONS)), SPLINES)
     model = dataclass_replace(_random_model(), moment_map=zero)
     y0 = np.concatenate([LENGTHS_NOMINAL, np.zeros(6), [0.1, 0.2], [3.0, -1.0, 2.0]])
 
@@ -274,8 +277,18 @@ def test_generic_autodiff_and_symbolic_paths_agree_with_the_batched_one():
         np.testing.assert_allclose(gradient[:, 23], fphi[k], rtol=1e-10, atol=1e-10)
 
     system = PredictionSystem(model)
-    for converted in (system.ToAutoDiffXd(), system.ToSymbolic()):
-        assert converted.num_continuous_states() == NUM_STATES + 1
+    autodiff = system.ToAutoDiffXd()
+    ad_context = autodiff.CreateDefaultContext()
+    z = InitializeAutoDiff(np.concatenate([y[0], [phase[0]], command[0]])).ravel()
+    ad_context.SetContinuousState(z[:NUM_STATES + 1])
+    autodiff.get_input_port(0).FixValue(ad_context, z[NUM_STATES + 1:])
+    ad_derivatives = autodiff.EvalTimeDerivatives(ad_context).CopyToVector()
+    np.testing.assert_allclose(ExtractValue(ad_derivatives).ravel()[:NUM_STATES], f[0], rtol=1e-12, atol=1e-12)
+    gradient = ExtractGradient(ad_derivatives)
+    np.testing.assert_allclose(gradient[:NUM_STATES, :NUM_STATES], fy[0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(gradient[:NUM_STATES, NUM_STATES], fphi[0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(gradient[:NUM_STATES, NUM_STATES + 1:], fu, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(gradient[NUM_STATES], 0.0)
     context = system.CreateDefaultContext()
     context.SetContinuousState(np.concatenate([y[0], [phase[0]]]))
     system.get_input_port(0).FixValue(context, command[0])
@@ -312,7 +325,7 @@ def test_fourier_fit_recovers_a_known_map_exactly():
     moment = truth.moment(phase, x)
     fitted, stats = fit_moment_map(phase, x, moment, 3, SPLINES)
     np.testing.assert_allclose(fitted.coefficients, truth.coefficients, atol=1e-10)
-    assert stats["rank"] == stats["unknowns"] == 7 * (13 + SPLINES.count + 6)
+    assert stats["rank"] == stats["unknowns"] == 7 * (13 + SPLINES.count + NUM_INTERACTIONS)
     basis = fourier_basis([0.0, np.pi / 2], 2)
     np.testing.assert_allclose(basis, [[1, 1, 0, 1, 0], [1, 0, 1, -1, 0]], atol=1e-15)
 
@@ -349,7 +362,7 @@ def test_data_file_round_trip_and_named_errors(tmp_path):
     path.write_text(json.dumps(data))
     with pytest.raises(ValueError, match="format_version"):
         PredictionModel.load(path)
-    data["format_version"] = 1
+    data["format_version"] = FORMAT_VERSION
     data["inertia_B_kgm2"] = [[1, 0, 0], [0, -1, 0], [0, 0, 1]]
     path.write_text(json.dumps(data))
     with pytest.raises(ValueError, match="inertia"):
@@ -395,6 +408,6 @@ def test_shipped_model_predicts_the_full_models_moment_over_one_cycle():
     error = validation_error(model, sampler, x)
     relative = np.array(error["relative_rms_error"])
     print("one-cycle moment prediction, relative rms error (x, y, z):", relative)
-    assert relative[1] < 0.1
-    assert np.all(relative < 0.3)
+    assert relative[1] < 0.05
+    assert np.all(relative < 0.2)
     np.testing.assert_allclose(sampler.inertia(), model.inertia, rtol=0.02, atol=1e-3 * np.abs(model.inertia).max())
