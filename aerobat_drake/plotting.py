@@ -14,8 +14,11 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from pydrake.math import RollPitchYaw
 
 from aerobat_drake import wake
+from aerobat_drake.aero import StripConfig
+from aerobat_drake.model_file import ModelConfig
 
 
 def _new_figure(width: float, height: float) -> Figure:
@@ -109,6 +112,208 @@ def plot_wing_angles(times: np.ndarray, wing_angles: np.ndarray, regulator_lengt
             axes[2 + k].set_ylabel(f"{name} [mm]")
             axes[2 + k].legend(loc="upper right")
     axes[-1].set_xlabel("time [s]")
+    if path is not None:
+        save_figure(figure, path)
+    return figure
+
+
+PITCH_LABEL = "pitch [deg] (Drake RPY: positive = nose down)"
+"""Axis label of every pitch plot: Drake's RollPitchYaw pitch is positive nose down."""
+
+
+def _rows(name: str, values, samples: int, width: int | None = None) -> np.ndarray:
+    """`values` as a (samples, width) float array; a clear error names the argument if it is not."""
+    array = np.asarray(values, dtype=float)
+    if array.ndim != 2 or array.shape[0] != samples or (width is not None and array.shape[1] != width):
+        expected = f"({samples}, {width if width is not None else 'n'})"
+        hint = " (VectorLog.data() has one column per sample: pass its transpose)" if (
+            array.ndim == 2 and array.shape[1] == samples) else ""
+        raise ValueError(f"{name} must have one row per sample, shape {expected}; got {array.shape}{hint}")
+    return array
+
+
+def _rotations_WB(roll_pitch_yaw: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) R_WB from (K, 3) Drake RollPitchYaw angles, rad."""
+    return np.array([RollPitchYaw(rpy).ToRotationMatrix().matrix() for rpy in roll_pitch_yaw])
+
+
+def planform_outline(strips: StripConfig | None = None, wing_plane_x: float | None = None) -> np.ndarray:
+    """(M, 3) closed top-view outline of both extended wings in the body frame B (z = 0), m: from the strip
+    table, leading edge at x = x_w − (x_qc − c/4) and trailing edge at x = x_w − (x_qc + 3c/4) at each strip
+    centre, the root and tip edges taking their strip's chord; the two roots are joined across the body.
+
+    Args:
+        strips: the left wing's strip table (default: the reference's).
+        wing_plane_x: body x of the wing plane x_w, m (default: the model's).
+    """
+    strips = strips or StripConfig()
+    x_w = ModelConfig().wing_plane_x if wing_plane_x is None else wing_plane_x
+    y = np.asarray(strips.spanwise_position)
+    c, x_qc, dy = (np.asarray(v) for v in (strips.chord, strips.quarter_chord_aft, strips.width))
+    stations = np.concatenate([[y[0] - 0.5 * dy[0]], y, [y[-1] + 0.5 * dy[-1]]])
+    c, x_qc = np.concatenate([c[:1], c, c[-1:]]), np.concatenate([x_qc[:1], x_qc, x_qc[-1:]])
+    leading, trailing = x_w - (x_qc - 0.25 * c), x_w - (x_qc + 0.75 * c)
+    x = np.concatenate([leading, trailing[::-1], trailing, leading[::-1]])
+    y = np.concatenate([stations, stations[::-1], -stations, -stations[::-1]])
+    outline = np.stack([x, y, np.zeros_like(x)], axis=1)
+    return np.vstack([outline, outline[:1]])
+
+
+def plot_top_view(times: np.ndarray, p_WB: np.ndarray, roll_pitch_yaw: np.ndarray, path: str | Path | None = None,
+                  every: float = 0.5, outline: np.ndarray | None = None, title: str | None = None) -> Figure:
+    """The horizontal trajectory (x, y of the body origin in W) with the robot's planform drawn every
+    `every` seconds, placed by its full attitude and projected on the ground plane (so rotated by yaw and
+    foreshortened by roll and pitch). Equal axes, metres.
+
+    Args:
+        times: (K,) sample times, s.
+        p_WB: (K, 3) body origin in W, m.
+        roll_pitch_yaw: (K, 3) Drake RollPitchYaw of R_WB, rad.
+        every: interval between drawn planforms, s.
+        outline: (M, 3) body-frame outline, m (default: `planform_outline()`).
+    """
+    times = np.asarray(times, dtype=float)
+    p_WB = _rows("p_WB", p_WB, len(times), 3)
+    roll_pitch_yaw = _rows("roll_pitch_yaw", roll_pitch_yaw, len(times), 3)
+    if not every > 0:
+        raise ValueError(f"every = {every!r} must be > 0 s")
+    outline = planform_outline() if outline is None else _rows("outline", outline, len(outline), 3)
+    figure = _new_figure(7.5, 6.5)
+    ax = figure.subplots()
+    ax.plot(p_WB[:, 0], p_WB[:, 1], color="tab:blue", linewidth=1.2, label="body path", gid="body_path")
+    drawn = np.arange(times[0], times[-1] + 1e-9, every)
+    for k in np.unique([int(np.argmin(np.abs(times - t))) for t in drawn]):
+        p_W = p_WB[k] + outline @ _rotations_WB(roll_pitch_yaw[k:k + 1])[0].T
+        ax.fill(p_W[:, 0], p_W[:, 1], facecolor="0.6", edgecolor="black", linewidth=0.8, alpha=0.8,
+                gid=f"planform_{k}")
+        ax.annotate(f"{times[k]:.2f} s", p_WB[k, :2], textcoords="offset points", xytext=(6, 6), fontsize=7)
+    ax.plot(*p_WB[0, :2], "o", color="tab:green", label="start")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, linewidth=0.3)
+    ax.legend(loc="best")
+    ax.set_title(title or f"Top view, the robot drawn every {every:g} s")
+    if path is not None:
+        save_figure(figure, path)
+    return figure
+
+
+def plot_states(times: np.ndarray, p_WB: np.ndarray, roll_pitch_yaw: np.ndarray, references=None,
+                path: str | Path | None = None) -> Figure:
+    """Position x, y, z (m) and roll, pitch, yaw (deg) of the body vs time, with the references dashed.
+
+    Args:
+        times: (K,) s; p_WB: (K, 3) m; roll_pitch_yaw: (K, 3) Drake RollPitchYaw of R_WB, rad.
+        references: optional (times_ref, roll_ref, pitch_ref): sample times (s) and the roll and pitch
+            references (rad), drawn dashed on the roll and pitch axes.
+    """
+    times = np.asarray(times, dtype=float)
+    p_WB = _rows("p_WB", p_WB, len(times), 3)
+    roll_pitch_yaw = _rows("roll_pitch_yaw", roll_pitch_yaw, len(times), 3)
+    figure = _new_figure(10.0, 6.5)
+    axes = figure.subplots(3, 2, sharex=True)
+    for k, name in enumerate("xyz"):
+        axes[k, 0].plot(times, p_WB[:, k], color="tab:blue")
+        axes[k, 0].set_ylabel(f"{name} [m]")
+    labels = ("roll [deg]", PITCH_LABEL, "yaw [deg]")
+    for k, label in enumerate(labels):
+        axes[k, 1].plot(times, np.degrees(roll_pitch_yaw[:, k]), color="tab:blue", label="robot")
+        axes[k, 1].set_ylabel(label, fontsize=8 if k == 1 else None)
+    if references is not None:
+        times_ref, roll_ref, pitch_ref = (np.asarray(v, dtype=float) for v in references)
+        if not (times_ref.shape == roll_ref.shape == pitch_ref.shape and times_ref.ndim == 1):
+            raise ValueError("references must be (times_ref, roll_ref, pitch_ref), three 1-D arrays of equal length")
+        for k, reference in ((0, roll_ref), (1, pitch_ref)):
+            axes[k, 1].plot(times_ref, np.degrees(reference), "--", color="tab:red", label="reference")
+            axes[k, 1].legend(loc="best", fontsize=8)
+    for ax in axes.flat:
+        ax.grid(True, linewidth=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    figure.suptitle("Body position and orientation", fontsize=10)
+    if path is not None:
+        save_figure(figure, path)
+    return figure
+
+
+def plot_frontal_snapshots(times: np.ndarray, strip_bound_vortex_W: np.ndarray, strip_force_W: np.ndarray,
+                           p_WB: np.ndarray, roll_pitch_yaw: np.ndarray, instants, path: str | Path | None = None,
+                           scale: float = 0.5, columns: int = 4, title: str | None = None) -> Figure:
+    """Frontal view of both wings, seen from behind along the body's x axis (the body y–z plane: right of
+    body = −y_B across, up = z_B), one panel per requested instant: each wing's bound-vortex segments joined
+    root to tip, and each strip's aerodynamic force as an arrow from its quarter-chord point (the segment's
+    midpoint), projected on that plane and `scale` m long per newton.
+
+    Args:
+        times: (K,) sample times, s.
+        strip_bound_vortex_W: (K, 6N) per strip its two bound-vortex end points in W, m (strips: left wing
+            root → tip, then right wing root → tip).
+        strip_force_W: (K, 3N) each strip's force in W, N.
+        p_WB, roll_pitch_yaw: (K, 3) body origin in W (m) and Drake RollPitchYaw of R_WB (rad).
+        instants: times to draw, s; each is shown at its nearest sample, which must lie within one sample
+            interval.
+        scale: arrow length per unit force, m/N.
+    """
+    times = np.asarray(times, dtype=float)
+    vortex = _rows("strip_bound_vortex_W", strip_bound_vortex_W, len(times))
+    n = vortex.shape[1] // 6
+    if n == 0 or vortex.shape[1] != 6 * n or n % 2:
+        raise ValueError(f"strip_bound_vortex_W must have 6N columns for N strips on two wings; got {vortex.shape[1]}")
+    forces = _rows("strip_force_W", strip_force_W, len(times), 3 * n)
+    p_WB = _rows("p_WB", p_WB, len(times), 3)
+    roll_pitch_yaw = _rows("roll_pitch_yaw", roll_pitch_yaw, len(times), 3)
+    if not scale > 0:
+        raise ValueError(f"scale = {scale!r} must be > 0 m/N")
+    instants = np.atleast_1d(np.asarray(instants, dtype=float))
+    spacing = float(np.max(np.diff(times))) if len(times) > 1 else 0.0
+    samples = []
+    for t in instants:
+        k = int(np.argmin(np.abs(times - t)))
+        if abs(times[k] - t) > spacing + 1e-12:
+            raise ValueError(f"instant t = {t} s lies outside the logged samples [{times[0]}, {times[-1]}] s")
+        samples.append(k)
+    views = []
+    for k in samples:
+        R_WB = _rotations_WB(roll_pitch_yaw[k:k + 1])[0]
+        ends_B = (vortex[k].reshape(n, 2, 3) - p_WB[k]) @ R_WB  # rows: R_BW (p_W − p_WB)
+        views.append((k, ends_B, ends_B.mean(axis=1), forces[k].reshape(n, 3) @ R_WB))
+    # One set of limits for every panel, fitted to the wings and the arrow tips; panels sized to it.
+    extent = np.concatenate([np.vstack([ends_B.reshape(-1, 3), q_B + scale * f_B]) for _, ends_B, q_B, f_B in views])
+    right, up = -extent[:, 1], extent[:, 2]
+    pad = 0.08 * max(np.ptp(right), np.ptp(up), 1e-3)
+    x_limits, y_limits = (right.min() - pad, right.max() + pad), (up.min() - pad, up.max() + pad)
+    columns = min(columns, len(views))
+    rows = -(-len(views) // columns)
+    panel = 2.7
+    figure = _new_figure(panel * columns + 0.4,
+                         rows * (panel * np.ptp(y_limits) / np.ptp(x_limits) + 0.55) + 0.6)
+    axes = figure.subplots(rows, columns, sharex=True, sharey=True, squeeze=False)
+    quiver = None
+    for index, ax in enumerate(axes.flat):
+        if index >= len(views):
+            ax.set_visible(False)
+            continue
+        k, ends_B, q_B, f_B = views[index]
+        for wing in (slice(0, n // 2), slice(n // 2, n)):
+            line = ends_B[wing].reshape(-1, 3)
+            ax.plot(-line[:, 1], line[:, 2], color="black", linewidth=1.5)
+        quiver = ax.quiver(-q_B[:, 1], q_B[:, 2], -f_B[:, 1], f_B[:, 2], angles="xy", scale_units="xy",
+                           scale=1.0 / scale, color="tab:red", width=0.006)
+        ax.plot(0.0, 0.0, "+", color="0.4")
+        ax.set_title(f"t = {times[k]:.3f} s", fontsize=8)
+        ax.set_xlim(*x_limits)
+        ax.set_ylim(*y_limits)
+        ax.set_aspect("equal")
+        ax.grid(True, linewidth=0.3)
+        if index % columns == 0:
+            ax.set_ylabel("up [m]")
+        if index >= len(views) - columns:
+            ax.set_xlabel("right of body [m]")
+    key = 0.1
+    axes.flat[0].quiverkey(quiver, 0.03, 0.985, key, f"{key:g} N", labelpos="E", coordinates="figure",
+                           fontproperties={"size": 7})
+    figure.suptitle(title or "Wings and strip forces, frontal view from behind", fontsize=10)
     if path is not None:
         save_figure(figure, path)
     return figure
