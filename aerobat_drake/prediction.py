@@ -116,6 +116,9 @@ _EXPONENTS = np.zeros((2 * len(WING_MONOMIALS), NUM_REGULATORS), dtype=int)
 for _w in range(2):
     _EXPONENTS[_w * len(WING_MONOMIALS):(_w + 1) * len(WING_MONOMIALS), 3 * _w:3 * _w + 3] = WING_MONOMIALS
 NUM_INTERACTIONS = _EXPONENTS.shape[0]
+# ∂/∂u_j of u^E is E_j · u^(E − e_j): the reduced exponents and their factors, (6, 20, 6) and (6, 20).
+_REDUCED_EXPONENTS = np.maximum(_EXPONENTS[None] - np.eye(NUM_REGULATORS, dtype=int)[:, None, :], 0)
+_REDUCED_FACTORS = _EXPONENTS.T.astype(float)
 
 
 def interactions(d, limits=None) -> tuple[np.ndarray, np.ndarray]:
@@ -131,14 +134,9 @@ def interactions(d, limits=None) -> tuple[np.ndarray, np.ndarray]:
         th = np.tanh(d / limits)
         squashed, squash_slope = limits * th, 1.0 - th * th
     u = squashed / INTERACTION_SCALE
-    powers = u[:, None, :] ** _EXPONENTS[None]  # (N, 20, 6)
-    values = np.prod(powers, axis=2)
-    slopes = np.zeros(values.shape + (NUM_REGULATORS,))
-    for j in range(NUM_REGULATORS):
-        e = _EXPONENTS[:, j]
-        others = np.prod(np.delete(powers, j, axis=2), axis=2)
-        slopes[:, :, j] = (e * u[:, j:j + 1] ** np.maximum(e - 1, 0) * others
-                           * (squash_slope[:, j:j + 1] / INTERACTION_SCALE[j]))
+    values = np.prod(u[:, None, :] ** _EXPONENTS[None], axis=2)  # (N, 20)
+    du = _REDUCED_FACTORS * np.prod(u[:, None, None, :] ** _REDUCED_EXPONENTS[None], axis=3)  # (N, 6, 20)
+    slopes = np.swapaxes(du, 1, 2) * (squash_slope / INTERACTION_SCALE)[:, None, :]
     return values, slopes
 
 
@@ -278,12 +276,13 @@ class MomentMap:
         basis = fourier_basis_derivative(phase, self.harmonics)
         return (basis @ self._flat).reshape(-1, 3, self.num_features)
 
-    def features(self, x) -> tuple[np.ndarray, np.ndarray]:
-        """(ψ(x), dN/dd_j) for a batch x (N, 18): (N, num_features) and (N, splines.count)."""
+    def features(self, x) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ψ(x), dN/dd_j, ∂P/∂d) for a batch x (N, 18): (N, num_features), (N, splines.count) and
+        (N, NUM_INTERACTIONS, 6)."""
         x = np.atleast_2d(x)
         values, slopes = self.splines.evaluate(x[:, 0:6])
-        products = interactions(x[:, 0:6], self.splines.interaction_limits)[0]
-        return np.column_stack([np.ones(x.shape[0]), values, products, x[:, 6:18]]), slopes
+        products, product_slopes = interactions(x[:, 0:6], self.splines.interaction_limits)
+        return np.column_stack([np.ones(x.shape[0]), values, products, x[:, 6:18]]), slopes, product_slopes
 
     def moment(self, phase, x) -> np.ndarray:
         """M for each (φ, x): x of shape (N, 18), result (N, 3)."""
@@ -479,7 +478,7 @@ class PredictionModel:
         f[:, PITCH] = cr * w[:, 1] - sr * w[:, 2]
         x = self._moment_inputs(y, v)
         m = self.moment_map.matrices(phase)
-        psi, slopes = self.moment_map.features(x)
+        psi, slopes, product_slopes = self.moment_map.features(x)
         moment = np.einsum("nij,nj->ni", m, psi)
         iw = w @ self.inertia
         gyro = np.column_stack([w[:, 1] * iw[:, 2] - w[:, 2] * iw[:, 1], w[:, 2] * iw[:, 0] - w[:, 0] * iw[:, 2],
@@ -504,7 +503,7 @@ class PredictionModel:
         # ∂M/∂[d, L̇, ω]: the splines' slopes summed per regulator, the interactions, the linear gains.
         gain = np.empty((n, 3, 15))
         gain[:, :, 0:6] = ((m[:, :, 1:1 + nl] * slopes[:, None, :]) @ self._spline_owner
-                           + m[:, :, 1 + nl:r0] @ interactions(x[:, 0:6], self.moment_map.splines.interaction_limits)[1])
+                           + m[:, :, 1 + nl:r0] @ product_slopes)
         gain[:, :, 6:12] = m[:, :, r0:r0 + 6]
         gain[:, :, 12:15] = m[:, :, r0 + 6:r0 + 9] - d_gyro
         gain = self._inertia_inverse @ gain
