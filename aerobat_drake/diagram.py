@@ -19,6 +19,7 @@ import sys
 import time
 
 import numpy as np
+from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
@@ -31,6 +32,7 @@ from aerobat_drake.controller import CollocationController
 from aerobat_drake.prediction import DEFAULT_MODEL_FILE, PredictionModel
 from aerobat_drake.reference import make_reference_source
 from aerobat_drake.sensors import BodySensor
+from aerobat_drake.visualization import ReplayVisualizers, add_visualization
 from aerobat_drake.generator import Generator
 from aerobat_drake.plant import AerobatPlant, add_aerobat
 from aerobat_drake.regulators import RegulatorActuators
@@ -48,15 +50,17 @@ class AerobatDiagram:
     aero: IndicialAero | None
     controller: CollocationController | None
     loggers: dict[str, VectorLogSink]
+    visualizers: ReplayVisualizers | None
     scenario: Scenario
 
 
-def build_diagram(scenario: Scenario) -> AerobatDiagram:
+def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> AerobatDiagram:
     """Builds the diagram of `scenario`: plant, generator, regulators, aerodynamics, and either the
     controller with its reference and sensor or held regulator commands; loggers of every signal.
 
     Exported ports: input ``wind_velocity_W`` (with aerodynamics; `set_initial_state` fixes it to the
     scenario's wind); outputs ``plant_state``, ``regulator_state`` and, with control, ``regulator_command``.
+    With a `meshcat`, the robot and the aerodynamic force arrows are drawn (and recorded for a replay).
     """
     validate(scenario, "scenario")
     builder = DiagramBuilder()
@@ -116,11 +120,14 @@ def build_diagram(scenario: Scenario) -> AerobatDiagram:
         builder.Connect(commands.get_output_port(), regulators.get_commanded_lengths_input_port())
     for name, logger in loggers.items():
         logger.set_name(f"{name}_logger")
+    visualizers = None
+    if meshcat is not None:
+        visualizers = add_visualization(builder, aerobat, aero, meshcat, scenario.visualization)
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(regulators.get_state_output_port(), "regulator_state")
     diagram = builder.Build()
     diagram.set_name("aerobat")
-    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, controller, loggers, scenario)
+    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, controller, loggers, visualizers, scenario)
 
 
 def set_initial_state(handles: AerobatDiagram, root_context) -> None:

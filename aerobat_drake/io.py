@@ -16,6 +16,9 @@ def _atomic_write(path: Path, write) -> Path:
     os.close(handle)
     try:
         write(temporary)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes the file private; give it a normal file's mode
         os.replace(temporary, path)
     finally:
         if os.path.exists(temporary):

@@ -6,6 +6,7 @@ or an out-of-range value by its full path (e.g. ``scenario.plant.time_step``).
 
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -21,7 +22,8 @@ from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
 from aerobat_drake.plant import PlantConfig
 from aerobat_drake.reference import ReferenceConfig
 from aerobat_drake.regulators import RegulatorConfig
-from aerobat_drake.trim import TrimConfig
+from aerobat_drake.trim import TRIM_FILE, TrimConfig
+from aerobat_drake.visualization import VisualizationConfig
 
 
 @dataclasses.dataclass
@@ -39,6 +41,14 @@ class InitialCondition:
     regulator_lengths: list[float] = dataclasses.field(default_factory=lambda: list(np.tile(NOMINAL_REGULATOR_LENGTHS, 2)))
     """[left L3b, L5a, L5b, right L3b, L5a, L5b] at t = 0, m."""
 
+    @classmethod
+    def from_trim(cls, path: str | Path = TRIM_FILE) -> "InitialCondition":
+        """Level flight at the trim point that scripts/trim.py wrote: body at the origin with the trim's
+        pitch, moving at the trim's speed along +x of W, not rotating, regulators at the trim's lengths."""
+        data = json.loads(Path(path).read_text())
+        return cls(roll_pitch_yaw=[0.0, data["pitch"], 0.0], velocity=[data["speed"], 0.0, 0.0],
+                   regulator_lengths=list(data["regulator_lengths"]) * 2)
+
     def validate(self, path: str) -> None:
         for name in ("position", "roll_pitch_yaw", "velocity", "angular_velocity"):
             check_length(f"{path}.{name}", getattr(self, name), 3)
@@ -49,14 +59,15 @@ class InitialCondition:
 
 @dataclasses.dataclass
 class Scenario:
-    """One run of the Aerobat."""
+    """One run of the Aerobat; the defaults are the paper's banking turn (scenarios/banking_turn.yaml)."""
 
-    duration: float = 1.0
+    duration: float = 5.0
     """Simulated time, s."""
     plant: PlantConfig = dataclasses.field(default_factory=PlantConfig)
     generator: GeneratorConfig = dataclasses.field(default_factory=GeneratorConfig)
     regulators: RegulatorConfig = dataclasses.field(default_factory=RegulatorConfig)
-    initial: InitialCondition = dataclasses.field(default_factory=InitialCondition)
+    initial: InitialCondition = dataclasses.field(default_factory=InitialCondition.from_trim)
+    """Default: the trimmed forward flight of aerobat_drake/models/trim.json (scripts/trim.py)."""
     aerodynamics: bool = True
     """Include Σ_Aero (False: the plant flaps in vacuum, for bench tests of the linkage)."""
     aero: AeroConfig = dataclasses.field(default_factory=AeroConfig)
@@ -68,6 +79,8 @@ class Scenario:
     """Close the loop with the collocation controller (False: the regulators hold `regulator_commands`)."""
     controller: ControllerConfig = dataclasses.field(default_factory=ControllerConfig)
     reference: ReferenceConfig = dataclasses.field(default_factory=ReferenceConfig)
+    visualization: VisualizationConfig = dataclasses.field(default_factory=VisualizationConfig)
+    """The Meshcat replay (used when the diagram is built with a Meshcat)."""
     prediction_model: str = ""
     """The controller's identified prediction model (JSON, scripts/identify_prediction_model.py); empty:
     the one shipped in aerobat_drake/models."""

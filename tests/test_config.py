@@ -55,3 +55,21 @@ def test_bad_file_names_the_file(tmp_path):
     path.write_text("generator: {frequency: 0.0}\n")
     with pytest.raises(ConfigError, match="bad.yaml"):
         load_scenario(path)
+
+
+def test_banking_turn_file_is_the_code_default():
+    from pydrake.common.yaml import yaml_dump_typed
+
+    assert yaml_dump_typed(load_scenario(SCENARIOS / "banking_turn.yaml")) == yaml_dump_typed(Scenario())
+
+
+def test_default_initial_condition_is_the_trim_file():
+    import json
+
+    from aerobat_drake.trim import TRIM_FILE
+
+    trim = json.loads(TRIM_FILE.read_text())
+    initial = Scenario().initial
+    assert initial.velocity == [trim["speed"], 0.0, 0.0]
+    assert initial.roll_pitch_yaw == [0.0, trim["pitch"], 0.0]
+    assert initial.regulator_lengths == trim["regulator_lengths"] * 2

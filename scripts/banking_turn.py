@@ -1,0 +1,89 @@
+"""The paper's banking turn: the whole cascade in one diagram, with metrics, figures and a 3-D replay.
+
+    aerobat-banking-turn [--scenario scenarios/banking_turn.yaml] [--duration 5.0] [--out results/banking_turn]
+
+Without --scenario it runs the code's defaults, which are the paper's banking turn (the same values as
+scenarios/banking_turn.yaml). Writes into the output folder:
+
+    metrics.json           the run's metrics (angles in degrees; see README)
+    logs.npz               every logged signal (time in `time_<name>`, samples in `<name>`, columns = time)
+    top_view.png           the horizontal trajectory with the robot drawn at intervals
+    states.png             position and orientation against the references
+    wing_angles.png        shoulder and elbow angles and the regulator lengths, left against right
+    frontal_before_bank.png, frontal_during_bank.png   frontal views with the aerodynamic force arrows
+    vorticity_before_bank.png, vorticity_during_bank.png   wake vorticity near the wing tips over a cycle
+    replay.html            a self-contained Meshcat replay with the force arrows
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatParams
+
+from aerobat_drake.analysis import banking_turn_metrics, body_history, wing_angle_history
+from aerobat_drake.diagram import build_diagram, simulate
+from aerobat_drake.io import write_json_atomically, write_npz_atomically
+from aerobat_drake.plotting import (plot_frontal_snapshots, plot_states, plot_top_view, plot_vorticity_phase_maps,
+                                    plot_wing_angles)
+from aerobat_drake.scenario import load_scenario
+from aerobat_drake.visualization import save_replay
+from aerobat_drake.wake import WakeHistory
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: the paper's banking turn)")
+    parser.add_argument("--duration", type=float, default=None, help="simulated time, s (default: the scenario's)")
+    parser.add_argument("--out", type=Path, default=Path("results/banking_turn"), help="output folder")
+    parser.add_argument("--no-replay", action="store_true", help="skip the Meshcat replay")
+    args = parser.parse_args(argv)
+    scenario = load_scenario(args.scenario)
+    if args.duration is not None:
+        scenario.duration = args.duration
+    meshcat = None if args.no_replay else Meshcat(MeshcatParams(host="localhost", port=0))
+    handles = build_diagram(scenario, meshcat=meshcat)
+    result = simulate(handles, progress=True)
+    context = result.simulator.get_context()
+    logs = {name: logger.FindLog(context) for name, logger in handles.loggers.items()}
+    clamps = handles.regulators.get_clamp_count_output_port().Eval(handles.regulators.GetMyContextFromRoot(context))[0]
+    metrics = banking_turn_metrics(handles, logs, result.wall_time, clamps)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_json_atomically(args.out / "metrics.json", metrics)
+    arrays = {}
+    for name, log in logs.items():
+        arrays[name], arrays[f"time_{name}"] = log.data(), log.sample_times()
+    write_npz_atomically(args.out / "logs.npz", **arrays)
+
+    t = logs["plant_state"].sample_times()
+    body = body_history(handles, logs["plant_state"].data())
+    reference = logs["reference"]
+    plot_top_view(t, body.p_WB, body.roll_pitch_yaw, path=args.out / "top_view.png")
+    plot_states(t, body.p_WB, body.roll_pitch_yaw,
+                references=(reference.sample_times(), *reference.data()), path=args.out / "states.png")
+    plot_wing_angles(t, wing_angle_history(handles, logs["plant_state"].data()),
+                     logs["regulator_state"].data()[:6].T, path=args.out / "wing_angles.png")
+    period = 1.0 / scenario.generator.frequency
+    bank_start = scenario.reference.roll_steps[1][0] if len(scenario.reference.roll_steps) > 1 else 0.0
+    phases = {"before_bank": max(0.0, bank_start - 2 * period), "during_bank": bank_start + 10 * period}
+    wake = WakeHistory.from_log(logs["strip_circulation"].sample_times(), logs["strip_circulation"].data(),
+                                logs["strip_bound_vortex_W"].data(), np.asarray(scenario.wind, dtype=float), 8,
+                                body.p_WB.T, bound_vortex_sense=handles.aero.bound_vortex_sense)
+    vmax = None
+    for name, start in phases.items():
+        if start + period > t[-1]:
+            continue
+        plot_frontal_snapshots(t, logs["strip_bound_vortex_W"].data().T, logs["strip_force_W"].data().T, body.p_WB,
+                               body.roll_pitch_yaw, start + period * np.arange(8) / 8,
+                               path=args.out / f"frontal_{name}.png")
+        figure = plot_vorticity_phase_maps(wake, start, args.out / f"vorticity_{name}.png", period=period, vmax=vmax)
+        vmax = vmax or figure.axes[0].collections[0].norm.vmax  # the same colour scale for both cycles
+    if meshcat is not None:
+        save_replay(meshcat, handles.visualizers, args.out / "replay.html", trail_W=body.p_WB)
+    print(json.dumps(metrics, indent=2))
+    print(f"wrote {args.out}/")
+
+
+if __name__ == "__main__":
+    main()
