@@ -7,8 +7,6 @@ degrees.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +16,7 @@ from pydrake.math import RollPitchYaw
 
 from aerobat_drake import wake
 from aerobat_drake.aero import StripConfig
+from aerobat_drake.io import write_with
 from aerobat_drake.model_file import ModelConfig
 
 
@@ -28,18 +27,8 @@ def _new_figure(width: float, height: float) -> Figure:
 
 
 def save_figure(figure: Figure, path: str | Path, dpi: int = 120) -> Path:
-    """Writes `figure` to `path` (format from its suffix) through a temporary file in the same folder."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(handle)
-    try:
-        figure.savefig(temporary, dpi=dpi)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
-    return path
+    """Writes `figure` to `path` (format from its suffix) atomically."""
+    return write_with(path, lambda temporary: figure.savefig(temporary, dpi=dpi, format=Path(path).suffix[1:]))
 
 
 def plot_vorticity_phase_maps(history: wake.WakeHistory, cycle_start: float, path: str | Path | None = None, *,
