@@ -28,6 +28,12 @@ command, counts the failure and logs it; the simulation never stops because of t
 
 :func:`solve_direct_collocation` is the same problem written with Drake's ``DirectCollocation`` on
 :func:`aerobat_drake.prediction.PredictionSystem_` (the reference for tests and the benchmark baseline).
+
+Cost of a solve (aerobat_drake.benchmark.controller_solve_times): a warm SNOPT solve takes 15–30 defect
+evaluations (SNOPT rebuilds its quasi-Newton Hessian from scratch on every call: Drake passes it no
+Hessian or multipliers), each about 0.5 ms of NumPy and 0.7–0.9 ms inside SNOPT and Drake, so a solve is
+tens of milliseconds, not the 5 ms of a real 200 Hz budget. Large BLAS products are kept out of the
+evaluation: multi-threaded OpenBLAS on a busy 2-core machine made them 10–50× slower.
 """
 
 

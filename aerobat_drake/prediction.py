@@ -692,6 +692,9 @@ class IdentificationConfig:
     """Central-difference steps of x = [L − L_nom (m), L̇ (m/s), ω_B (rad/s), v_B − v_B0 (m/s)]."""
     stroke_fractions: list[float] = dataclasses.field(default_factory=lambda: [0.02, 0.15, 0.35, 0.6, 0.8, 0.98])
     """Each regulator alone is also set to these fractions of its stroke (the spline levels)."""
+    regulator_lengths: list[float] = dataclasses.field(default_factory=list)
+    """L_nom, the regulator lengths the map is expanded about (m): empty for the linkage's nominal lengths,
+    3 values for both wings alike (a symmetric trim), or all 6."""
     joint_reach: float = 0.15
     """The three regulators of each wing are also set together to every combination of {−r, 0, +r} of the
     way from nominal to each end of their strokes that moves at least two of them (20 per wing, for the
@@ -714,6 +717,17 @@ class IdentificationConfig:
         for i, f in enumerate(self.stroke_fractions):
             check_range(f"{path}.stroke_fractions[{i}]", f, 0.0, 1.0)
         check_range(f"{path}.joint_reach", self.joint_reach, 0.0, 1.0)
+        if len(self.regulator_lengths) not in (0, 3, 6):
+            raise ValueError(f"{path}.regulator_lengths = {self.regulator_lengths!r} is invalid: give 0, 3 or 6 lengths")
+        for i, (value, low, high) in enumerate(zip(self.lengths_nominal(), LENGTHS_MIN, LENGTHS_MAX)):
+            check_range(f"{path}.regulator_lengths (as L[{i}])", value, low, high)
+
+    def lengths_nominal(self) -> np.ndarray:
+        """L_nom (6), m."""
+        lengths = np.asarray(self.regulator_lengths, dtype=float)
+        if lengths.size == 0:
+            return LENGTHS_NOMINAL.copy()
+        return np.concatenate([lengths, lengths]) if lengths.size == 3 else lengths
 
 
 class FullModelMoments:
@@ -756,6 +770,7 @@ class FullModelMoments:
 
         self.R_WB = RollPitchYaw(0.0, self.config.pitch, 0.0).ToRotationMatrix()
         self.air_velocity_nominal = self.R_WB.inverse() @ np.array([self.config.forward_speed, 0.0, 0.0])
+        self.lengths_nominal = self.config.lengths_nominal()
         self._posture_cache: dict[tuple, list] = {}
         self._rate_columns = None
 
@@ -778,7 +793,7 @@ class FullModelMoments:
             cols = np.zeros((len(self.phases), plant.num_velocities(), 6))
             for k, phase in enumerate(self.phases):
                 for j in range(6):
-                    self.aerobat.set_posture(context, phase, LENGTHS_NOMINAL, 0.0, np.eye(6)[j])
+                    self.aerobat.set_posture(context, phase, self.lengths_nominal, 0.0, np.eye(6)[j])
                     cols[k, :, j] = plant.GetVelocities(context)
             body_dofs = self._body_velocity_indices()
             cols[:, body_dofs, :] = 0.0
@@ -796,7 +811,7 @@ class FullModelMoments:
         body = self.aerobat.body
         bodies = [plant.get_body(i).index() for i in plant.GetBodyIndices(self.aerobat.model_instance)]
         total = np.zeros((3, 3))
-        for q, _ in self._postures(LENGTHS_NOMINAL):
+        for q, _ in self._postures(self.lengths_nominal):
             plant.SetPositions(context, q)
             M_BBo_B = plant.CalcSpatialInertia(context, body.body_frame(), bodies)
             total += M_BBo_B.Shift(M_BBo_B.get_com()).CalcRotationalInertia().CopyToFullMatrix3()
@@ -839,44 +854,47 @@ class FullModelMoments:
             moments[k] = aero.get_total_moment_output_port().Eval(ac)
         return moments
 
-    @staticmethod
-    def lengths_nominal_for(x) -> np.ndarray:
-        return LENGTHS_NOMINAL + np.asarray(x)[0:6]
+    def lengths_nominal_for(self, x) -> np.ndarray:
+        """L = L_nom + d for moment-map inputs x, m."""
+        return self.lengths_nominal + np.asarray(x)[0:6]
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(points (P, 18), moments (P, samples, 3)): the periodic moment over the cycle (at `phases`) of
         every point of :func:`sample_points` (105 cycles by default)."""
-        points = np.array(sample_points(self.config, self.regulators.stroke_limits()))
+        points = np.array(sample_points(self.config, self.regulators.stroke_limits(), self.lengths_nominal))
         return points, np.stack([self.cycle_moments(x) for x in points])
 
 
-def length_levels(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX)) -> tuple:
+def length_levels(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX), nominal=None) -> tuple:
     """Levels of d = L − L_nom per regulator (m): 0, ± the central-difference step, and the configured
     fractions of the stroke, dropping stroke levels within half a step of another level."""
     lower, upper = strokes
+    nominal = config.lengths_nominal() if nominal is None else np.asarray(nominal, dtype=float)
     out = []
     for j in range(NUM_REGULATORS):
         step = config.steps[j]
         levels = [-step, 0.0, step]
         for f in config.stroke_fractions:
-            d = lower[j] + f * (upper[j] - lower[j]) - LENGTHS_NOMINAL[j]
+            d = lower[j] + f * (upper[j] - lower[j]) - nominal[j]
             if min(abs(d - v) for v in levels) > 0.5 * step:
                 levels.append(d)
         out.append(np.array(sorted(levels)))
     return tuple(out)
 
 
-def interaction_limits(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX)) -> np.ndarray:
+def interaction_limits(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX), nominal=None) -> np.ndarray:
     """c = 1.5 × the farthest joint sample of each regulator from nominal (m): the interactions saturate
     beyond the region where they were identified."""
     lower, upper = strokes
-    return 1.5 * config.joint_reach * np.maximum(upper - LENGTHS_NOMINAL, LENGTHS_NOMINAL - lower)
+    nominal = config.lengths_nominal() if nominal is None else np.asarray(nominal, dtype=float)
+    return 1.5 * config.joint_reach * np.maximum(upper - nominal, nominal - lower)
 
 
-def sample_points(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX)) -> list[np.ndarray]:
+def sample_points(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX), nominal=None) -> list[np.ndarray]:
     """The identification's moment-map inputs x: the nominal point, ± each input in turn (central
     differences), each regulator alone at its other :func:`length_levels`, and the regulators of each
     wing together (`joint_reach`)."""
+    nominal = config.lengths_nominal() if nominal is None else np.asarray(nominal, dtype=float)
     steps = np.asarray(config.steps, dtype=float)
     points = [np.zeros(NUM_MOMENT_INPUTS)]
     for j in range(NUM_MOMENT_INPUTS):
@@ -884,7 +902,7 @@ def sample_points(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MA
             x = np.zeros(NUM_MOMENT_INPUTS)
             x[j] = sign * steps[j]
             points.append(x)
-    for j, levels in enumerate(length_levels(config, strokes)):
+    for j, levels in enumerate(length_levels(config, strokes, nominal)):
         for d in levels:
             if abs(d) > 1.5 * steps[j]:
                 x = np.zeros(NUM_MOMENT_INPUTS)
@@ -898,7 +916,7 @@ def sample_points(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MA
             x = np.zeros(NUM_MOMENT_INPUTS)
             for j, sign in zip(range(3 * w, 3 * w + 3), signs):
                 end = upper[j] if sign > 0 else lower[j]
-                x[j] = config.joint_reach * (end - LENGTHS_NOMINAL[j]) if sign else 0.0
+                x[j] = config.joint_reach * (end - nominal[j]) if sign else 0.0
             points.append(x)
     return points
 
@@ -935,15 +953,17 @@ def identify(sampler: FullModelMoments | None = None) -> tuple[PredictionModel, 
     cfg = sampler.config
     points, moments = sampler.samples()
     strokes = sampler.regulators.stroke_limits()
-    splines = LengthSplines(length_levels(cfg, strokes), interaction_limits(cfg, strokes))
+    nominal = sampler.lengths_nominal
+    splines = LengthSplines(length_levels(cfg, strokes, nominal), interaction_limits(cfg, strokes, nominal))
     moment_map, stats = fit_moment_map_on_grid(sampler.phases, points, moments, cfg.harmonics, splines)
     lower, upper = sampler.regulators.stroke_limits()
     model = PredictionModel(
         moment_map=moment_map, inertia=sampler.inertia(), natural_frequency=sampler.regulators.natural_frequency,
         damping_ratio=sampler.regulators.damping_ratio, crank_frequency=sampler.generator.frequency,
-        lengths_nominal=LENGTHS_NOMINAL, air_velocity_nominal=sampler.air_velocity_nominal, lengths_min=lower,
+        lengths_nominal=nominal, air_velocity_nominal=sampler.air_velocity_nominal, lengths_min=lower,
         lengths_max=upper, crank_angle_initial=sampler.generator.initial_crank_angle)
-    validation = validation_error(model, sampler, VALIDATION_POINT)
+    lengths = np.clip(nominal + VALIDATION_POINT[0:6], lower, upper)
+    validation = validation_error(model, sampler, np.concatenate([lengths - nominal, VALIDATION_POINT[6:]]))
     metadata = {
         "generated_by": "scripts/identify_prediction_model.py",
         "derivation": "central differences of the full model's periodic moment about the CoM at each of "

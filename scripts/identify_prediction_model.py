@@ -2,11 +2,15 @@
 
 The moment map's coefficients, the robot's inertia and the trim point come from the plant (kinematics,
 masses) and the indicial aerodynamics (aerobat_drake.prediction.identify); the run is deterministic.
-Usage: python scripts/identify_prediction_model.py [--output PATH] [--speed M_PER_S] [--pitch-deg DEG]
-       [--samples N] [--harmonics K]
+Usage: python scripts/identify_prediction_model.py [--output PATH] [--trim TRIM_JSON | --speed M_PER_S
+       --pitch-deg DEG] [--samples N] [--harmonics K]
+With --trim (the file scripts/trim.py writes) the map is expanded about that flight: its speed, pitch
+and regulator lengths; otherwise about level flight at --speed and --pitch-deg with the linkage's nominal
+lengths.
 """
 
 import argparse
+import json
 import math
 from pathlib import Path
 
@@ -17,6 +21,7 @@ def main() -> None:
     defaults = IdentificationConfig()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", type=Path, default=DEFAULT_MODEL_FILE)
+    parser.add_argument("--trim", type=Path, default=None, help="trim JSON (speed, pitch, regulator_lengths)")
     parser.add_argument("--speed", type=float, default=defaults.forward_speed, help="forward speed, m/s")
     parser.add_argument("--pitch-deg", type=float, default=math.degrees(defaults.pitch), help="body pitch, deg")
     parser.add_argument("--samples", type=int, default=defaults.samples_per_cycle, help="samples per crank cycle")
@@ -24,6 +29,11 @@ def main() -> None:
     args = parser.parse_args()
     config = IdentificationConfig(forward_speed=args.speed, pitch=math.radians(args.pitch_deg),
                                   samples_per_cycle=args.samples, harmonics=args.harmonics)
+    if args.trim is not None:
+        trim = json.loads(args.trim.read_text())
+        config.forward_speed, config.pitch = float(trim["speed"]), float(trim["pitch"])
+        config.regulator_lengths = [float(v) for v in trim["regulator_lengths"]]
+        print(f"expanding about the trim in {args.trim} ({'trimmed' if trim.get('trimmed') else 'NOT trimmed'})")
     model, metadata = identify(FullModelMoments(config=config))
     model.to_json(args.output)
     fit, validation = metadata["fit"], metadata["validation"]

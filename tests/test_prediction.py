@@ -20,7 +20,7 @@ from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
 from aerobat_drake.generator import GeneratorConfig
-from aerobat_drake.kinematics import ArmwingGeometry, armwing_rates, solve_armwing
+from aerobat_drake.kinematics import REGULATOR_STROKES, ArmwingGeometry, armwing_rates, solve_armwing
 from aerobat_drake.prediction import (
     DEFAULT_MODEL_FILE,
     FORMAT_VERSION,
@@ -330,6 +330,18 @@ def test_fourier_fit_recovers_a_known_map_exactly():
     np.testing.assert_allclose(basis, [[1, 1, 0, 1, 0], [1, 0, 1, -1, 0]], atol=1e-15)
 
 
+def test_identification_expands_about_the_configured_lengths():
+    symmetric = IdentificationConfig(regulator_lengths=[7e-3, 12e-3, 10e-3])
+    np.testing.assert_array_equal(symmetric.lengths_nominal(), [7e-3, 12e-3, 10e-3] * 2)
+    np.testing.assert_array_equal(IdentificationConfig().lengths_nominal(), LENGTHS_NOMINAL)
+    for levels, nominal, stroke in zip(length_levels(symmetric), symmetric.lengths_nominal(), REGULATOR_STROKES * 2):
+        assert 0.0 in levels
+        assert stroke.minimum - 1e-12 <= levels[0] + nominal and levels[-1] + nominal <= stroke.maximum + 1e-12
+    for lengths in ([7e-3, 12e-3], [1e-3, 12e-3, 10e-3]):
+        with pytest.raises(ValueError, match="regulator_lengths"):
+            IdentificationConfig(regulator_lengths=lengths).validate("identification")
+
+
 def test_grid_fit_equals_the_general_least_squares_fit():
     truth = _random_map(2, 11)
     rng = np.random.default_rng(12)
@@ -402,7 +414,7 @@ def test_shipped_model_predicts_the_full_models_moment_over_one_cycle():
     settings = model.metadata["settings"]
     sampler = FullModelMoments(config=IdentificationConfig(
         forward_speed=settings["forward_speed"], pitch=settings["pitch"], samples_per_cycle=40,
-        harmonics=settings["harmonics"]))
+        harmonics=settings["harmonics"], regulator_lengths=settings.get("regulator_lengths", [])))
     np.testing.assert_allclose(sampler.air_velocity_nominal, model.air_velocity_nominal, rtol=1e-12)
     x = np.array([-0.8e-3, 0.6e-3, -0.3e-3, 1.2e-3, -0.4e-3, 0.5e-3] + [0.0] * 6 + [-0.2, 0.3, -0.1, -0.1, 0.0, 0.1])
     error = validation_error(model, sampler, x)
