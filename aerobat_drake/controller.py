@@ -22,7 +22,8 @@ the optimum unique where the cost does not depend on a regulator; set it to 0 fo
 
 Each tick the controller sets the initial-state bounds, φ0, the air velocity and the references in the
 program it built once, warm-starts from its previous solution shifted by one period, and solves with
-SNOPT (default) or IPOPT. **Failure policy:** if the solver does not report success (infeasible, iteration
+SNOPT (default) or IPOPT. The output is Ω_1, the optimal command at the current knot, held until the
+next tick (L_nom before the first). **Failure policy:** if the solver does not report success (infeasible, iteration
 or time limit, numerical trouble) or returns a non-finite command, the controller holds the last good
 command, counts the failure and logs it; the simulation never stops because of the controller.
 
