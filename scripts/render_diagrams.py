@@ -2,13 +2,16 @@
 
     aerobat-render-diagrams [--out diagrams]
 
-Writes `aerobat.dot/.svg` (the top-level diagram, one level deep) and one pair per subsystem.
+Writes `aerobat.dot/.svg` (the top-level diagram, one level deep) and one pair per subsystem (the
+loggers aside).
 """
 
 import argparse
 import shutil
 import subprocess
 from pathlib import Path
+
+from pydrake.systems.primitives import VectorLogSink
 
 from aerobat_drake.diagram import build_diagram
 from aerobat_drake.io import write_with
@@ -25,7 +28,8 @@ def render(out: Path, scenario: Scenario | None = None) -> list[Path]:
     handles = build_diagram(scenario or Scenario())
     graphs = {handles.diagram.get_name(): handles.diagram.GetGraphvizString(max_depth=1)}
     for system in handles.diagram.GetSystems():
-        graphs[system.get_name()] = system.GetGraphvizString(max_depth=1)
+        if not isinstance(system, VectorLogSink):  # the loggers are all alike
+            graphs[system.get_name()] = system.GetGraphvizString(max_depth=1)
     written = []
     for name, text in graphs.items():
         dot_path = out / f"{name}.dot"
