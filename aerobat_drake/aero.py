@@ -380,10 +380,12 @@ class IndicialAero(LeafSystem):
             circulates about e_c × e_n (right-hand rule), which is −s·e_s: from the second point to
             the first on the left wing, first to second on the right (`bound_vortex_sense`).
 
-    Caching: "strip airflow" (u_c, u_n, U, α, α̂, drag; from the inputs) is all the derivatives need;
-    "strip circulation" (Γ, downwash; airflow and ξ), "body wrenches", "total force and moment" and
-    "strip geometry" (the vortex segments) are computed once per context and shared by the
-    derivatives and every output.
+    Caching: "strip airflow" (u_c, u_n, U, α, α̂, drag; from the inputs) is all the derivatives need:
+    given the airflow, ξ̇ = M ξ + c is linear in ξ, and the airflow entry holds M and c, so one
+    derivative is one matrix–vector product (in a diagram the inputs change only at the plant's
+    steps, not at the integrator's stages). "strip circulation" (Γ, downwash; airflow and ξ), "body
+    wrenches", "total force and moment" and "strip geometry" (the vortex segments) are computed once
+    per context and shared by every output.
     """
 
     def __init__(self, strips: StripGeometry, config: AeroConfig | None = None,
@@ -406,9 +408,10 @@ class IndicialAero(LeafSystem):
         self._amp = amplitudes[:, None]
         self._phi0 = 1.0 - float(np.sum(amplitudes))
         self._rate = 2.0 * np.array(cfg.wagner_rates)[:, None] / strips.chord[None, :]
+        self._rate_amp = self._rate * self._amp  # (2, N): 2 b_k A_k / c
+        self._diagonal = np.arange(2 * n) * (2 * n + 1)  # flat indices of the diagonal of a (2N, 2N) matrix
         self._segment_L = np.stack([strips.p_LQ, strips.e_s_L], axis=2)  # (N, 3, 2)
         self._flow_matrix = self._make_flow_matrix()
-        self._summation = (strips.slot[None, :] == np.arange(self._k)[:, None]).astype(float)  # (K, N)
         self._lift_factor = self._rho * strips.width
         self._drag_factor = 0.5 * self._rho * strips.chord * strips.width
         self._gamma_matrix, self._downwash_matrix = self._lifting_line_matrices()
@@ -559,6 +562,15 @@ class IndicialAero(LeafSystem):
         out.alpha_hat = self._quasi_steady_lift(alpha_w) / self._a0
         out.drag_factor = self._drag_factor * (d0 - d1 * np.cos(d2 * np.abs(alpha_w) + d3)) * speed
         out.drag = out.drag_factor * speed
+        # The Wagner equations at this airflow, ξ̇ = M ξ + c: with K = downwash matrix · diag(U) (w = K·r/U,
+        # r = U (φ0 α̂ + x1 + x2)), ẋ_k = (2b_k/c)·(A_k (U α̂ − φ0 K α̂ − K (x1 + x2)) − U x_k).
+        K = self._downwash_matrix * speed
+        block = self._rate_amp[:, :, None] * K  # (2, N, N)
+        M = np.concatenate([block, block], axis=2).reshape(2 * self._n, 2 * self._n)
+        np.negative(M, out=M)
+        M.flat[self._diagonal] -= (self._rate * speed).ravel()
+        out.wagner_matrix = M
+        out.wagner_offset = (self._rate_amp * (speed * out.alpha_hat - self._phi0 * (K @ out.alpha_hat))).ravel()
 
     def _raise_non_finite(self, context, X, V) -> None:
         """Names the first strip whose body pose or velocity (less the wind) is not finite."""
@@ -602,9 +614,8 @@ class IndicialAero(LeafSystem):
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
         air = self._airflow.Eval(context)
-        circ = self._circulation.Eval(context)
-        xdot = self._rate * (self._amp * (air.speed * air.alpha_hat - circ.downwash) - air.speed * circ.x)
-        derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
+        x = context.get_continuous_state_vector().CopyToVector()
+        derivatives.get_mutable_vector().SetFromVector(air.wagner_matrix @ x + air.wagner_offset)
 
     def _calc_spatial_forces(self, context, output) -> None:
         forces_cache = self._forces.Eval(context)
