@@ -24,7 +24,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain, Multiplexer, VectorLogSink
+from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer, VectorLogSink
 
 from aerobat_drake.aero import IndicialAero, add_indicial_aero
 from aerobat_drake.config import validate
@@ -58,8 +58,9 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
     """Builds the diagram of `scenario`: plant, generator, regulators, aerodynamics, and either the
     controller with its reference and sensor or held regulator commands; loggers of every signal.
 
-    Exported ports: input ``wind_velocity_W`` (with aerodynamics; `set_initial_state` fixes it to the
-    scenario's wind); outputs ``plant_state``, ``regulator_state`` and, with control, ``regulator_command``.
+    Exported ports: inputs ``wind_velocity_W`` (with aerodynamics) and ``regulator_commands`` (without
+    control), which `set_initial_state` fixes to the scenario's wind and held commands; outputs
+    ``plant_state``, ``regulator_state`` and, with control, ``regulator_command``.
     With a `meshcat`, the robot and the aerodynamic force arrows are drawn (and recorded for a replay).
     """
     validate(scenario, "scenario")
@@ -67,7 +68,9 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
     aerobat = add_aerobat(builder, scenario.plant)
     plant = aerobat.plant
     generator = builder.AddSystem(Generator(scenario.generator))
-    regulators = builder.AddSystem(RegulatorActuators(scenario.regulators))
+    # The commands are held between the controller's updates (or fixed, without control): the regulators
+    # check them for clamping once per controller period instead of after every plant step.
+    regulators = builder.AddSystem(RegulatorActuators(scenario.regulators, command_period=scenario.controller.period))
     mux = builder.AddNamedSystem("set_point_mux", Multiplexer([4, 12]))
     builder.Connect(generator.get_crank_desired_state_output_port(), mux.get_input_port(0))
     builder.Connect(regulators.get_state_output_port(), mux.get_input_port(1))
@@ -115,9 +118,10 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
         loggers["solve_statistics"] = LogVectorOutput(controller.statistics_output, builder, scenario.log_period)
         builder.ExportOutput(controller.command_output, "regulator_command")
     else:
-        commands = builder.AddNamedSystem("regulator_commands",
-                                          ConstantVectorSource(np.asarray(scenario.regulator_commands)))
-        builder.Connect(commands.get_output_port(), regulators.get_commanded_lengths_input_port())
+        # Held commands enter, like the wind, as an exported input that `set_initial_state` fixes: a
+        # ConstantVectorSource's output goes stale as time advances (the regulators would redo their clamp
+        # at every integrator stage).
+        builder.ExportInput(regulators.get_commanded_lengths_input_port(), "regulator_commands")
     for name, logger in loggers.items():
         logger.set_name(f"{name}_logger")
     visualizers = None
@@ -132,7 +136,8 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
 
 def set_initial_state(handles: AerobatDiagram, root_context) -> None:
     """Sets the wings assembled at the generator's initial crank angle and rate, the regulators at the
-    scenario's initial lengths, the body at the scenario's initial pose and velocity, and the wind input."""
+    scenario's initial lengths, the body at the scenario's initial pose and velocity, and the wind and (without
+    a controller) the held regulator commands."""
     scenario = handles.scenario
     initial = scenario.initial
     lengths = np.asarray(initial.regulator_lengths)
@@ -142,6 +147,9 @@ def set_initial_state(handles: AerobatDiagram, root_context) -> None:
     handles.regulators.set_state(handles.regulators.GetMyMutableContextFromRoot(root_context), lengths)
     if handles.aero is not None:
         handles.diagram.GetInputPort("wind_velocity_W").FixValue(root_context, np.asarray(scenario.wind, dtype=float))
+    if handles.controller is None:
+        handles.diagram.GetInputPort("regulator_commands").FixValue(
+            root_context, np.asarray(scenario.regulator_commands, dtype=float))
     if scenario.plant.free_floating:
         X_WB = RigidTransform(RollPitchYaw(initial.roll_pitch_yaw), initial.position)
         handles.aerobat.set_body_state(plant_context, X_WB, SpatialVelocity(initial.angular_velocity, initial.velocity))

@@ -12,16 +12,19 @@ the L3b stroke) reach it at ωn = 100 rad/s. Because the servo neither overshoot
 commanded outside the stroke, the lengths stay inside their strokes.
 
 The output [L, L̇] drives the plant's prismatic regulator joints (their PD set point). A command outside its
-stroke is clamped and counted: a per-step bookkeeping update counts each new command sample once per
-clamped channel (the clamp itself is applied directly in the dynamics, so there is no delay).
+stroke is clamped and counted: a bookkeeping update counts each new command sample once per clamped channel
+(the clamp itself is applied directly in the dynamics, so there is no delay). It checks the command after
+every step, or, for a command that is a sample-and-hold at a known period (the controller's output), half
+a period after each sample time, which spares the simulator a discrete update at every step.
 """
 
 
 import dataclasses
 
 import numpy as np
+from pydrake.common.value import Value
 from pydrake.systems.framework import (BasicVector, Context, ContinuousState, ContinuousStateIndex, DiscreteValues,
-                                       LeafSystem)
+                                       LeafSystem, ValueProducer)
 
 from aerobat_drake.config import ConfigError, check_interval, check_positive, check_range
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
@@ -75,11 +78,17 @@ class RegulatorActuators(LeafSystem):
     Input port ``commanded_lengths`` (6, m). Output ports ``state`` ([L (6), L̇ (6)], m and m/s; the plant's
     regulator set point), ``lengths`` (6, m) and ``clamp_count`` (1: channels clamped so far, counted once per
     new command sample). Continuous state [L, L̇]; discrete state [last command (6), clamp count (1)].
+
+    `command_period` (s): None if the command may change at any step (the bookkeeping then checks it after
+    every step); else the command is held between multiples of this period (e.g. the controller's), and is
+    checked half a period after each of them.
     """
 
-    def __init__(self, config: RegulatorConfig = RegulatorConfig()):
+    def __init__(self, config: RegulatorConfig = RegulatorConfig(), command_period: float | None = None):
         super().__init__()
         config.validate("regulators")
+        if command_period is not None:
+            check_positive("command_period", command_period)
         self._config = config
         self._lower, self._upper = config.stroke_limits()
         self._wn2 = config.natural_frequency**2
@@ -87,9 +96,20 @@ class RegulatorActuators(LeafSystem):
         self.set_name("regulators")
         nominal = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
         self._command = self.DeclareVectorInputPort("commanded_lengths", 6)
+        # ẋ = S x + [0; ωn² Ω_clamped] for x = [L, L̇] (before the rate limit); the forcing term is cached, so
+        # the clamp runs once per new command, not at every integrator stage.
+        self._servo_matrix = np.block([[np.zeros((6, 6)), np.eye(6)],
+                                       [-self._wn2 * np.eye(6), -self._two_zeta_wn * np.eye(6)]])
+        self._max_rate_squared = config.max_rate**2
+        self._forcing = self.DeclareCacheEntry(
+            "servo forcing", ValueProducer(allocate=Value[object](np.zeros(12)).Clone, calc=self._calc_forcing),
+            {self._command.ticket()})
         self.DeclareContinuousState(BasicVector(np.concatenate([nominal, np.zeros(6)])), 6, 6, 0)
         self._bookkeeping = self.DeclareDiscreteState(np.concatenate([nominal, [0.0]]))
-        self.DeclarePerStepDiscreteUpdateEvent(self._count_clamps)
+        if command_period is None:
+            self.DeclarePerStepDiscreteUpdateEvent(self._count_clamps)
+        else:
+            self.DeclarePeriodicDiscreteUpdateEvent(command_period, 0.5 * command_period, self._count_clamps)
         self._state_output = self.DeclareStateOutputPort("state", ContinuousStateIndex(0))
         self._lengths_output = self.DeclareVectorOutputPort(
             "lengths", 6, self._calc_lengths, prerequisites_of_calc={self.xc_ticket()})
@@ -126,15 +146,18 @@ class RegulatorActuators(LeafSystem):
         """The command limited to the strokes, m."""
         return np.clip(command, self._lower, self._upper)
 
+    def _calc_forcing(self, context: Context, value) -> None:
+        value.set_value(np.concatenate([np.zeros(6), self._wn2 * self.clamp(self._command.Eval(context))]))
+
     def DoCalcTimeDerivatives(self, context: Context, derivatives: ContinuousState) -> None:
         x = context.get_continuous_state_vector().CopyToVector()
-        lengths, rates = x[:6], x[6:]
-        command = self.clamp(self._command.Eval(context))
-        acceleration = self._wn2 * (command - lengths) - self._two_zeta_wn * rates
-        limit = self._config.max_rate
-        saturated = ((rates >= limit) & (acceleration > 0)) | ((rates <= -limit) & (acceleration < 0))
-        acceleration[saturated] = 0.0
-        derivatives.get_mutable_vector().SetFromVector(np.concatenate([rates, acceleration]))
+        xdot = self._servo_matrix @ x + self._forcing.Eval(context)
+        rates = x[6:]
+        if rates @ rates >= self._max_rate_squared:  # else no rate is at its limit
+            limit, acceleration = self._config.max_rate, xdot[6:]
+            saturated = ((rates >= limit) & (acceleration > 0)) | ((rates <= -limit) & (acceleration < 0))
+            acceleration[saturated] = 0.0
+        derivatives.get_mutable_vector().SetFromVector(xdot)
 
     def _count_clamps(self, context: Context, discrete_state: DiscreteValues) -> None:
         command = self._command.Eval(context)
