@@ -383,9 +383,9 @@ class IndicialAero(LeafSystem):
     Caching: "strip airflow" (u_c, u_n, U, α, α̂, drag; from the inputs) is all the derivatives need:
     given the airflow, ξ̇ = M ξ + c is linear in ξ, and the airflow entry holds M and c, so one
     derivative is one matrix–vector product (in a diagram the inputs change only at the plant's
-    steps, not at the integrator's stages). "strip circulation" (Γ, downwash; airflow and ξ), "body
-    wrenches", "total force and moment" and "strip geometry" (the vortex segments) are computed once
-    per context and shared by every output.
+    steps, not at the integrator's stages). "strip loads" (Γ, downwash, lifts and the body wrenches;
+    airflow and ξ), "total force and moment" and "strip geometry" (the vortex segments) are computed
+    once per context and shared by every output.
     """
 
     def __init__(self, strips: StripGeometry, config: AeroConfig | None = None,
@@ -408,18 +408,25 @@ class IndicialAero(LeafSystem):
         self._amp = amplitudes[:, None]
         self._phi0 = 1.0 - float(np.sum(amplitudes))
         self._rate = 2.0 * np.array(cfg.wagner_rates)[:, None] / strips.chord[None, :]
-        self._rate_amp = self._rate * self._amp  # (2, N): 2 b_k A_k / c
+        self._wagner_gain = (self._rate * self._amp).ravel()  # (2N,) 2 b_k A_k / c per row of ξ
+        self._wagner_coupling = -self._wagner_gain[:, None]
+        self._wagner_decay = self._rate.ravel()  # (2N,) 2 b_k / c per row of ξ
+        self._twice = np.tile(np.arange(n), 2)  # strip of each row of ξ
         self._diagonal = np.arange(2 * n) * (2 * n + 1)  # flat indices of the diagonal of a (2N, 2N) matrix
         self._segment_L = np.stack([strips.p_LQ, strips.e_s_L], axis=2)  # (N, 3, 2)
         self._flow_matrix = self._make_flow_matrix()
         self._lift_factor = self._rho * strips.width
-        self._drag_factor = 0.5 * self._rho * strips.chord * strips.width
+        drag_factor = 0.5 * self._rho * strips.chord * strips.width
+        self._drag_terms = drag_factor * cfg.drag_fit[0], drag_factor * cfg.drag_fit[1]  # ½ρcΔy·d0, ½ρcΔy·d1
         self._gamma_matrix, self._downwash_matrix = self._lifting_line_matrices()
         self._stacked = np.vstack([self._gamma_matrix, self._downwash_matrix])
         self._fit_l = (cfg.lift_fit[0], cfg.lift_fit[1], cfg.lift_fit[2], cfg.lift_fit[3] * _DEG)
-        self._fit_d = (cfg.drag_fit[0], cfg.drag_fit[1], cfg.drag_fit[2], cfg.drag_fit[3] * _DEG)
-        self._zero = np.zeros(3)
-        self._body_index_objects = [BodyIndex(b) for b in strips.body_indices]
+        self._drag_angle = (cfg.drag_fit[2], cfg.drag_fit[3] * _DEG)  # C_D's cosine of d2·|α| + d3, rad
+        self._applied_forces = []  # output buffers: body and point set once, F_Bq_W written at each calc
+        for b in strips.body_indices:
+            force = _AppliedForce()
+            force.body_index, force.p_BoBq_B = BodyIndex(b), np.zeros(3)
+            self._applied_forces.append(force)
 
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._velocities = self.DeclareAbstractInputPort("body_spatial_velocities",
@@ -434,12 +441,9 @@ class IndicialAero(LeafSystem):
         self._airflow = cache("strip airflow", self._calc_airflow,
                               {self.input_port_ticket(p.get_index()) for p in (self._poses, self._velocities, self._wind)})
         self._geometry = cache("strip geometry", self._calc_geometry, {self._airflow.ticket()})
-        self._circulation = cache("strip circulation", self._calc_circulation,
-                                  {self._airflow.ticket(), self.xc_ticket()})
-        self._forces = cache("body wrenches", self._calc_forces,
-                             {self._airflow.ticket(), self._circulation.ticket()})
-        self._totals = cache("total force and moment", self._calc_totals, {self._forces.ticket()})
-        airflow, circulation = {self._airflow.ticket()}, {self._circulation.ticket()}
+        self._loads = cache("strip loads", self._calc_loads, {self._airflow.ticket(), self.xc_ticket()})
+        self._totals = cache("total force and moment", self._calc_totals, {self._loads.ticket()})
+        airflow, loads = {self._airflow.ticket()}, {self._loads.ticket()}
 
         def vector_output(name, size, cache_entry, field, prerequisites):
             return self.DeclareVectorOutputPort(
@@ -447,11 +451,11 @@ class IndicialAero(LeafSystem):
 
         self._spatial_forces = self.DeclareAbstractOutputPort(
             "spatial_forces", lambda: AbstractValue.Make([_AppliedForce()]),
-            self._calc_spatial_forces, prerequisites_of_calc={self._forces.ticket()})
+            self._calc_spatial_forces, prerequisites_of_calc=loads)
         self._strip_outputs = {
-            "strip_lift": vector_output("strip_lift", n, self._circulation, "lift", circulation),
+            "strip_lift": vector_output("strip_lift", n, self._loads, "lift", loads),
             "strip_drag": vector_output("strip_drag", n, self._airflow, "drag", airflow),
-            "strip_circulation": vector_output("strip_circulation", n, self._circulation, "gamma", circulation),
+            "strip_circulation": vector_output("strip_circulation", n, self._loads, "gamma", loads),
             "strip_angle_of_attack": vector_output("strip_angle_of_attack", n, self._airflow, "alpha", airflow),
         }
         totals = {self._totals.ticket()}
@@ -460,7 +464,7 @@ class IndicialAero(LeafSystem):
         self._bound_vortex = self.DeclareVectorOutputPort(
             "strip_bound_vortex_W", 6 * n, self._calc_bound_vortex, {self._geometry.ticket()})
         self._strip_force = self.DeclareVectorOutputPort(
-            "strip_force_W", 3 * n, self._calc_strip_force, {self._forces.ticket()})
+            "strip_force_W", 3 * n, self._calc_strip_force, loads)
 
     # ----- ports
     def get_body_poses_input_port(self):
@@ -551,26 +555,29 @@ class IndicialAero(LeafSystem):
         if self._wind.HasValue(context):
             V[:, 3:] -= self._wind.Eval(context)
         u = self._flow_matrix @ (V.reshape(self._k, 2, 3) @ X[:, :, :3]).ravel()  # [ω, v − v_wind] in L
-        if not math.isfinite(float(u.sum()) + float(X.sum())):
+        if not math.isfinite(u.sum() + X.sum()):
             self._raise_non_finite(context, X, V)
-        u_c, u_n = u[:self._n], u[self._n:]
+        n = self._n
+        u_c, u_n = u[:n], u[n:]
         speed = np.hypot(u_c, u_n)
         alpha = np.arctan2(-u_n, u_c)
-        alpha_w = alpha - math.pi * np.round(alpha / math.pi)
-        d0, d1, d2, d3 = self._fit_d
-        out.X, out.u_c, out.u_n, out.speed, out.alpha = X, u_c, u_n, speed, alpha
-        out.alpha_hat = self._quasi_steady_lift(alpha_w) / self._a0
-        out.drag_factor = self._drag_factor * (d0 - d1 * np.cos(d2 * np.abs(alpha_w) + d3)) * speed
+        alpha_w = alpha - math.pi * np.rint(alpha / math.pi)
+        alpha_hat = self._quasi_steady_lift(alpha_w) / self._a0
+        (drag_0, drag_1), (d2, d3) = self._drag_terms, self._drag_angle
+        out.X, out.u_c, out.u_n, out.speed, out.alpha, out.alpha_hat = X, u_c, u_n, speed, alpha, alpha_hat
+        out.drag_factor = (drag_0 - drag_1 * np.cos(d2 * np.abs(alpha_w) + d3)) * speed  # ½ρcΔy·C_D·U
         out.drag = out.drag_factor * speed
-        # The Wagner equations at this airflow, ξ̇ = M ξ + c: with K = downwash matrix · diag(U) (w = K·r/U,
-        # r = U (φ0 α̂ + x1 + x2)), ẋ_k = (2b_k/c)·(A_k (U α̂ − φ0 K α̂ − K (x1 + x2)) − U x_k).
-        K = self._downwash_matrix * speed
-        block = self._rate_amp[:, :, None] * K  # (2, N, N)
-        M = np.concatenate([block, block], axis=2).reshape(2 * self._n, 2 * self._n)
-        np.negative(M, out=M)
-        M.flat[self._diagonal] -= (self._rate * speed).ravel()
+        # The lifting line: [Γ; w] = (its matrices · diag(U)) (φ0 α̂ + x1 + x2).
+        out.phi0_alpha_hat = self._phi0 * alpha_hat
+        out.lifting_line = self._stacked * speed
+        # The Wagner equations at this airflow, ξ̇ = M ξ + c: with K = downwash matrix · diag(U),
+        # ẋ_k = (2b_k/c)·(A_k (U α̂ − φ0 K α̂ − K (x1 + x2)) − U x_k).
+        K = out.lifting_line[n:]
+        G = self._wagner_coupling * K[self._twice]  # (2N, N)
+        M = np.concatenate((G, G), axis=1)
+        M.flat[self._diagonal] -= self._wagner_decay * speed[self._twice]
         out.wagner_matrix = M
-        out.wagner_offset = (self._rate_amp * (speed * out.alpha_hat - self._phi0 * (K @ out.alpha_hat))).ravel()
+        out.wagner_offset = self._wagner_gain * (speed * alpha_hat - K @ out.phi0_alpha_hat)[self._twice]
 
     def _raise_non_finite(self, context, X, V) -> None:
         """Names the first strip whose body pose or velocity (less the wind) is not finite."""
@@ -586,31 +593,29 @@ class IndicialAero(LeafSystem):
         G_W = X[self.strips.slot, :, :3] @ self._segment_L
         out.p_WQ, out.e_s_W = X[self.strips.slot, :, 3] + G_W[:, :, 0], G_W[:, :, 1]
 
-    def _calc_circulation(self, context, value) -> None:
+    def _calc_loads(self, context, value) -> None:
+        """Γ and the downwash w (lifting line), the strip lifts ρUΓΔy, and the strip forces f = a_c e_c + a_n e_n,
+        a_c = −ρΔyΓ u_n − ½ρcΔy C_D U u_c, a_n = ρΔyΓ u_c − ½ρcΔy C_D U u_n, summed into one wrench per body
+        about its origin: [τ; f]_L = (flow matrix)ᵀ [a_c; a_n] (the strips' velocity map transposed), then
+        rotated to W."""
         out = value.get_mutable_value()
         air = self._airflow.Eval(context)
-        x = context.get_continuous_state_vector().CopyToVector().reshape(2, self._n)
-        if not np.isfinite(x).all():
+        x = context.get_continuous_state_vector().CopyToVector()
+        n = self._n
+        if not math.isfinite(x.sum()):
+            x = x.reshape(2, n)
             bad = int(np.flatnonzero(~np.isfinite(x).all(axis=0))[0])
             raise RuntimeError(f"{self.get_name()}: the Wagner lag state of strip {self.strips.names[bad]} is "
                                f"not finite ({x[:, bad]}) at t = {context.get_time()} s")
-        gw = self._stacked @ (air.speed * (self._phi0 * air.alpha_hat + x[0] + x[1]))
-        out.x, out.gamma, out.downwash = x, gw[:self._n], gw[self._n:]
-        out.lift = self._lift_factor * air.speed * out.gamma
-
-    def _calc_forces(self, context, value) -> None:
-        """Strip forces f = a_c e_c + a_n e_n, a_c = −ρΔyΓ u_n − ½ρcΔy C_D U u_c, a_n = ρΔyΓ u_c − ½ρcΔy C_D U u_n,
-        summed into one wrench per body about its origin: [τ; f]_L = (flow matrix)ᵀ [a_c; a_n] (the
-        strips' velocity map transposed), then rotated to W."""
-        out = value.get_mutable_value()
-        air = self._airflow.Eval(context)
-        lift = self._lift_factor * self._circulation.Eval(context).gamma
-        components = np.concatenate([-lift * air.u_n - air.drag_factor * air.u_c,
-                                     lift * air.u_c - air.drag_factor * air.u_n])
+        gw = air.lifting_line @ (air.phi0_alpha_hat + x[:n] + x[n:])
+        out.gamma, out.downwash = gw[:n], gw[n:]
+        lift = self._lift_factor * out.gamma  # ρΔyΓ
+        out.lift = lift * air.speed
+        components = np.concatenate((-lift * air.u_n - air.drag_factor * air.u_c,
+                                     lift * air.u_c - air.drag_factor * air.u_n))
         wrench_L = (components @ self._flow_matrix).reshape(self._k, 2, 3)
-        wrench_W = wrench_L @ np.swapaxes(air.X[:, :, :3], 1, 2)  # rows: τ_W, f_W about each body origin
-        out.torque_W, out.force_W = wrench_W[:, 0], wrench_W[:, 1]
-        out.chordwise, out.normal = components[:self._n], components[self._n:]
+        out.wrench_W = wrench_L @ np.swapaxes(air.X[:, :, :3], 1, 2)  # rows: τ_W, f_W about each body origin
+        out.chordwise, out.normal = components[:n], components[n:]
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
         air = self._airflow.Eval(context)
@@ -618,30 +623,25 @@ class IndicialAero(LeafSystem):
         derivatives.get_mutable_vector().SetFromVector(air.wagner_matrix @ x + air.wagner_offset)
 
     def _calc_spatial_forces(self, context, output) -> None:
-        forces_cache = self._forces.Eval(context)
-        forces = []
-        for k, body in enumerate(self._body_index_objects):
-            force = _AppliedForce()
-            force.body_index = body
-            force.p_BoBq_B = self._zero
-            force.F_Bq_W = SpatialForce(forces_cache.torque_W[k], forces_cache.force_W[k])
-            forces.append(force)
-        output.set_value(forces)
+        for force, wrench in zip(self._applied_forces, self._loads.Eval(context).wrench_W.reshape(self._k, 6)):
+            force.F_Bq_W = SpatialForce(wrench)
+        output.set_value(self._applied_forces)  # copies the forces into the output
 
     def _calc_totals(self, context, value) -> None:
         """Total force and moment about the mass model's CoM, both in the base body's frame."""
         out = value.get_mutable_value()
-        wrenches, X_bodies = self._forces.Eval(context), self._airflow.Eval(context).X
+        wrench_W, X_bodies = self._loads.Eval(context).wrench_W, self._airflow.Eval(context).X
         poses = self._poses.Eval(context)
         m = self.mass_model
         X = np.array([poses[i].GetAsMatrix34() for i in m.body_indices])
         p_Wcm = m.masses @ (X[:, :, 3] + np.einsum("kij,kj->ki", X[:, :, :3], m.p_BoBcm_B)) / np.sum(m.masses)
         R_WB = poses[m.base_body_index].rotation().matrix()
-        moment_W = np.sum(wrenches.torque_W + _cross(X_bodies[:, :, 3] - p_Wcm, wrenches.force_W), axis=0)
-        out.force_B, out.moment_B = R_WB.T @ np.sum(wrenches.force_W, axis=0), R_WB.T @ moment_W
+        torque_W, force_W = wrench_W[:, 0], wrench_W[:, 1]
+        moment_W = np.sum(torque_W + _cross(X_bodies[:, :, 3] - p_Wcm, force_W), axis=0)
+        out.force_B, out.moment_B = R_WB.T @ np.sum(force_W, axis=0), R_WB.T @ moment_W
 
     def _calc_strip_force(self, context, output) -> None:
-        forces, X = self._forces.Eval(context), self._airflow.Eval(context).X
+        forces, X = self._loads.Eval(context), self._airflow.Eval(context).X
         f_L = forces.chordwise[:, None] * self.strips.e_c_L + forces.normal[:, None] * self.strips.e_n_L
         output.SetFromVector(np.einsum("nij,nj->ni", X[self.strips.slot, :, :3], f_L).ravel())
 
