@@ -171,8 +171,12 @@ def add_aerobat(builder: DiagramBuilder, config: PlantConfig = PlantConfig(),
                 geometry: ArmwingGeometry = ArmwingGeometry()) -> AerobatPlant:
     """Adds the Aerobat's MultibodyPlant (discrete, SAP) and a SceneGraph to `builder`; finalizes it."""
     validate(config, "plant")
+    # Live (not sampled) output ports: the step is then a plain discrete update, cheaper than the sampled
+    # ports' unrestricted update that also stores the step's results; the ports used here (state, body
+    # poses and velocities) depend on the state alone either way.
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=config.time_step, discrete_contact_approximation="sap"), builder)
+        MultibodyPlantConfig(time_step=config.time_step, discrete_contact_approximation="sap",
+                             use_sampled_output_ports=False), builder)
     plant.set_name("aerobat_plant")
     parser = Parser(plant)
     parser.package_map().AddPackageXml(str(MODELS_DIR / "package.xml"))
