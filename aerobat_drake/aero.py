@@ -401,6 +401,9 @@ class IndicialAero(LeafSystem):
         self.mass_model = mass_model if mass_model is not None else MassModel(
             strips.body_indices[0], (strips.body_indices[0],), np.ones(1), np.zeros((1, 3)))
         self.set_name(name)
+        m = self.mass_model
+        # p_Wcm = Σ_k X_WLk [m_k p_LkLcm; m_k] / Σ m: the stacked [R | p] of the bodies times this vector
+        self._com_weights = (np.hstack([m.p_BoBcm_B, np.ones((len(m.masses), 1))]) * m.masses[:, None]).ravel() / np.sum(m.masses)
         cfg = self.config
         self._n, self._k = n, len(strips.body_indices)
         self._rho, self._a0 = cfg.air_density, cfg.lift_slope
@@ -543,7 +546,7 @@ class IndicialAero(LeafSystem):
 
     def _calc_airflow(self, context, value) -> None:
         out = value.get_mutable_value()
-        poses = self._poses.Eval(context)
+        out.poses = poses = self._poses.Eval(context)  # kept for the total moment (all bodies' poses)
         velocities = self._velocities.Eval(context)
         try:
             X = np.array([poses[i].GetAsMatrix34() for i in self.strips.body_indices])  # (K, 3, 4)
@@ -619,8 +622,7 @@ class IndicialAero(LeafSystem):
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
         air = self._airflow.Eval(context)
-        x = context.get_continuous_state_vector().CopyToVector()
-        derivatives.get_mutable_vector().SetFromVector(air.wagner_matrix @ x + air.wagner_offset)
+        derivatives.SetFromVector(air.wagner_matrix @ context.get_continuous_state().CopyToVector() + air.wagner_offset)
 
     def _calc_spatial_forces(self, context, output) -> None:
         for force, wrench in zip(self._applied_forces, self._loads.Eval(context).wrench_W.reshape(self._k, 6)):
@@ -630,11 +632,10 @@ class IndicialAero(LeafSystem):
     def _calc_totals(self, context, value) -> None:
         """Total force and moment about the mass model's CoM, both in the base body's frame."""
         out = value.get_mutable_value()
-        wrench_W, X_bodies = self._loads.Eval(context).wrench_W, self._airflow.Eval(context).X
-        poses = self._poses.Eval(context)
+        air = self._airflow.Eval(context)
+        wrench_W, X_bodies, poses = self._loads.Eval(context).wrench_W, air.X, air.poses
         m = self.mass_model
-        X = np.array([poses[i].GetAsMatrix34() for i in m.body_indices])
-        p_Wcm = m.masses @ (X[:, :, 3] + np.einsum("kij,kj->ki", X[:, :, :3], m.p_BoBcm_B)) / np.sum(m.masses)
+        p_Wcm = np.hstack([poses[i].GetAsMatrix34() for i in m.body_indices]) @ self._com_weights
         R_WB = poses[m.base_body_index].rotation().matrix()
         torque_W, force_W = wrench_W[:, 0], wrench_W[:, 1]
         moment_W = np.sum(torque_W + _cross(X_bodies[:, :, 3] - p_Wcm, force_W), axis=0)

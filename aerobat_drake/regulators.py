@@ -150,14 +150,14 @@ class RegulatorActuators(LeafSystem):
         value.set_value(np.concatenate([np.zeros(6), self._wn2 * self.clamp(self._command.Eval(context))]))
 
     def DoCalcTimeDerivatives(self, context: Context, derivatives: ContinuousState) -> None:
-        x = context.get_continuous_state_vector().CopyToVector()
+        x = context.get_continuous_state().CopyToVector()
         xdot = self._servo_matrix @ x + self._forcing.Eval(context)
         rates = x[6:]
         if rates @ rates >= self._max_rate_squared:  # else no rate is at its limit
             limit, acceleration = self._config.max_rate, xdot[6:]
             saturated = ((rates >= limit) & (acceleration > 0)) | ((rates <= -limit) & (acceleration < 0))
             acceleration[saturated] = 0.0
-        derivatives.get_mutable_vector().SetFromVector(xdot)
+        derivatives.SetFromVector(xdot)
 
     def _count_clamps(self, context: Context, discrete_state: DiscreteValues) -> None:
         command = self._command.Eval(context)
