@@ -207,3 +207,177 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
     result.update(summary("ipopt", ipopt_times, ipopt_evals))
     result.update(summary("dircol", dircol_times))
     return result
+
+
+# ----- The performance report of scripts/benchmark.py: plant, aerodynamics, controller, closed loop ------
+
+REPORT_KEYS = (
+    "plant.wall_per_sim_s", "aero.derivative_us", "aero.wall_per_sim_s",
+    *(f"controller.{solver}.solve_ms.{q}" for solver in ("snopt", "ipopt", "dircol_baseline")
+      for q in ("p50", "p95", "p99", "max")),
+    "controller.speedup_vs_dircol", "closed_loop_1s.realtime_factor", "closed_loop_5s.realtime_factor",
+    "closed_loop_5s.peak_rss_mb")
+"""The figures every report holds (flattened, dotted keys; times in ms unless named), besides `machine`."""
+
+SECTIONS = ("plant", "aero", "controller", "open_loop", "closed_loop")
+"""The parts of `benchmark_report`, in the order they run."""
+
+
+def machine_info() -> dict:
+    """Cores, CPU model and the versions of Python, Drake and NumPy."""
+    import os
+    import platform
+    from importlib import metadata
+
+    model = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
+    except OSError:
+        pass
+    cores = os.cpu_count()
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else cores
+    return {"cores": cores, "usable_cores": usable, "cpu_model": model, "platform": platform.platform(),
+            "python": platform.python_version(), "drake": metadata.version("drake"),
+            "numpy": metadata.version("numpy")}
+
+
+def median_over(repeats: int, measure) -> dict:
+    """The median of each entry of `measure()` (a flat dict of numbers) over `repeats` calls."""
+    if not (isinstance(repeats, int) and repeats >= 1):
+        raise ValueError(f"repeats = {repeats!r} is invalid: must be an integer >= 1")
+    samples = [measure() for _ in range(repeats)]
+    return {key: statistics.median(sample[key] for sample in samples) for key in samples[0]}
+
+
+def plant_and_aero_costs(repeats: int = 3, duration: float = 0.2, derivative_repeats: int = 3000) -> dict:
+    """The flapping full plant without aerodynamics (wall s per simulated s, `aero_simulation_overhead`) and
+    Σ_Aero's cost: one derivative evaluation after a change of ξ, one after a change of the plant state
+    (fresh body poses and velocities), the spatial-force output (µs, the state change itself subtracted;
+    `aero_derivative_cost`), and the wall time it adds per simulated second."""
+    overhead = median_over(repeats, lambda: aero_simulation_overhead(duration))
+
+    def derivative():
+        cost = aero_derivative_cost(derivative_repeats)
+        return {"derivative_us": cost["aero_derivative_us"] - cost["aero_derivative_setup_us"],
+                "derivative_fresh_inputs_us": (cost["aero_derivative_fresh_inputs_us"]
+                                               - cost["aero_derivative_fresh_inputs_setup_us"]),
+                "forces_us": cost["aero_forces_us"] - cost["aero_derivative_setup_us"]}
+
+    return {"plant": {"wall_per_sim_s": overhead["flapping_wall_per_sim_s_without_aero"], "duration_s": duration},
+            "aero": {**median_over(repeats, derivative),
+                     "wall_per_sim_s": overhead["aero_added_wall_per_sim_s"],
+                     "plant_with_aero_wall_per_sim_s": overhead["flapping_wall_per_sim_s_with_aero"]}}
+
+
+def controller_costs(repeats: int = 3, ticks: int = 100, dircol_every: int = 5) -> dict:
+    """`controller_solve_times` (one recorded sequence of `ticks` problems per repeat; SNOPT, IPOPT, and
+    Drake's DirectCollocation on every `dircol_every`-th problem): each figure the median over the repeats,
+    and the DirectCollocation p50 over the SNOPT p50."""
+    times = median_over(repeats, lambda: controller_solve_times(ticks=ticks, dircol_every=dircol_every))
+
+    def solver(prefix, failures):
+        out = {"solve_ms": {q: times[f"{prefix}_{q}_ms"] for q in ("p50", "p95", "p99", "max")},
+               "solves": times[f"{prefix}_solves"], "failures": times[failures]}
+        for count in ("iterations", "evaluations"):  # the solver's work per solve, where reported
+            if f"{prefix}_mean_{count}" in times:
+                out[f"mean_{count}"] = times[f"{prefix}_mean_{count}"]
+        return out
+
+    return {"snopt": solver("snopt", "snopt_failures"), "ipopt": solver("ipopt", "ipopt_failures"),
+            "dircol_baseline": solver("dircol", "dircol_failures"),
+            "speedup_vs_dircol": times["dircol_p50_ms"] / times["snopt_p50_ms"], "ticks": ticks}
+
+
+def open_loop_cost(repeats: int = 3, duration: float = 0.2) -> dict:
+    """The banking turn's diagram without the controller (plant, Σ_Aero, regulators holding their commands,
+    loggers; `build_diagram` + `simulate`): wall s per simulated s, median over `repeats` runs."""
+    from aerobat_drake.diagram import build_diagram, simulate
+    from aerobat_drake.scenario import Scenario
+
+    def run():
+        result = simulate(build_diagram(Scenario(duration=duration, control=False)))
+        return {"wall_per_sim_s": result.wall_time / duration}
+
+    return {**median_over(repeats, run), "duration_s": duration}
+
+
+def closed_loop_run(duration: float) -> dict:
+    """The default scenario (the paper's banking turn, closed loop) for `duration` s through `build_diagram`
+    and `simulate`: wall s of the simulation, realtime factor (simulated s per wall s) and the peak resident
+    memory of this process (MB)."""
+    import resource
+
+    from aerobat_drake.diagram import build_diagram, simulate
+    from aerobat_drake.scenario import Scenario
+
+    result = simulate(build_diagram(Scenario(duration=duration)))
+    return {"wall_s": result.wall_time, "realtime_factor": duration / result.wall_time,
+            "wall_per_sim_s": result.wall_time / duration,
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+def closed_loop_in_child(duration: float) -> dict:
+    """`closed_loop_run` in a fresh Python process, so that its peak memory is that run's alone."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json; from aerobat_drake.benchmark import closed_loop_run; "
+            f"print(json.dumps(closed_loop_run({float(duration)!r})))")
+    child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if child.returncode != 0:
+        raise RuntimeError(f"the closed-loop run of {duration} s failed in its process (exit {child.returncode}):\n"
+                           f"{child.stderr[-3000:]}")
+    return json.loads(child.stdout.strip().splitlines()[-1])
+
+
+def benchmark_report(repeats: int = 3, quick: bool = False, controller_ticks: int | None = None,
+                     sections=SECTIONS, progress=None) -> dict:
+    """The whole report (nested dicts; `flatten_report` gives the dotted keys of REPORT_KEYS).
+
+    Args:
+        repeats: runs per figure (each figure is their median).
+        quick: a smoke test on tiny settings (1 repeat unless given, short simulations, 3 controller
+            ticks); the closed-loop entries keep their names and record the durations they ran.
+        controller_ticks: problems in the controller's recorded sequence (default 100; quick: 3).
+        sections: the parts to run, from SECTIONS.
+        progress: called with a short message before each part (e.g. print).
+    """
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"sections {sorted(unknown)} are unknown: choose from {SECTIONS}")
+    note = progress or (lambda message: None)
+    plant_s, derivative_repeats, open_loop_s = (0.02, 200, 0.02) if quick else (0.2, 3000, 0.2)
+    closed_loop = {"closed_loop_1s": 0.01, "closed_loop_5s": 0.02} if quick else {"closed_loop_1s": 1.0,
+                                                                                     "closed_loop_5s": 5.0}
+    ticks = controller_ticks if controller_ticks is not None else (3 if quick else 100)
+    report = {"machine": machine_info(),
+              "settings": {"repeats": repeats, "quick": quick, "controller_ticks": ticks,
+                           "closed_loop_durations_s": closed_loop, "plant_step_s": 1e-4, "controller_rate_hz": 200}}
+    if "plant" in sections or "aero" in sections:
+        note(f"plant and aerodynamics ({repeats} × {plant_s} s of flapping)")
+        report.update(plant_and_aero_costs(repeats, plant_s, derivative_repeats))
+    if "controller" in sections:
+        note(f"controller ({repeats} × {ticks} problems, SNOPT, IPOPT and DirectCollocation)")
+        report["controller"] = controller_costs(repeats, ticks, dircol_every=3 if quick else 5)
+    if "open_loop" in sections:
+        note(f"open loop ({repeats} × {open_loop_s} s)")
+        report["open_loop"] = open_loop_cost(repeats, open_loop_s)
+    if "closed_loop" in sections:
+        for name, duration in closed_loop.items():
+            note(f"closed loop ({repeats} × {duration} s, each in its own process)")
+            report[name] = {**median_over(repeats, lambda duration=duration: closed_loop_in_child(duration)),
+                            "duration_s": duration}
+    return report
+
+
+def flatten_report(report: dict, prefix: str = "") -> dict:
+    """The report's entries under dotted keys ("controller.snopt.solve_ms.p50": value)."""
+    flat = {}
+    for key, value in report.items():
+        if isinstance(value, dict):
+            flat.update(flatten_report(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat

@@ -1,0 +1,60 @@
+"""Performance benchmarks: the plant, the aerodynamics, the controller's solves and the closed loop.
+
+    aerobat-benchmark [--repeats 3] [--quick] [--out results/benchmark.json] [--sections plant aero ...]
+
+Writes a JSON report (`--out`) and prints it as a table of dotted keys (times in ms unless the key names
+the unit): the machine; `plant.wall_per_sim_s` (the flapping plant without aerodynamics, wall s per
+simulated s); `aero.derivative_us` and `aero.wall_per_sim_s` (what Σ_Aero adds); the controller's solve
+times `controller.{snopt,ipopt,dircol_baseline}.solve_ms.{p50,p95,p99,max}` and
+`controller.speedup_vs_dircol`; `open_loop.wall_per_sim_s` (the banking turn's diagram without the
+controller); `closed_loop_1s` and `closed_loop_5s` (the banking turn through build_diagram and simulate,
+each run in its own process: realtime factor, wall time, peak memory). Each figure is the median of
+`--repeats` runs. `--quick` is a smoke test on tiny settings (its closed-loop runs are 10 and 20 ms long).
+"""
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from aerobat_drake.benchmark import SECTIONS, benchmark_report, flatten_report
+from aerobat_drake.io import write_json_atomically
+
+
+def format_table(report: dict) -> str:
+    """The report as two aligned columns, key and value."""
+    flat = flatten_report(report)
+    width = max(len(key) for key in flat)
+    lines = []
+    for key, value in flat.items():
+        if isinstance(value, float) and math.isfinite(value):
+            text = f"{value:.4g}"
+        else:
+            text = json.dumps(value) if not isinstance(value, str) else value
+        lines.append(f"{key:<{width}}  {text}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=None,
+                        help="runs per figure, each figure their median (default 3; --quick: 1)")
+    parser.add_argument("--quick", action="store_true", help="smoke test on tiny settings")
+    parser.add_argument("--controller-ticks", type=int, default=None,
+                        help="problems in the controller's recorded sequence (default 100; --quick: 3)")
+    parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
+                        help="parts to run (default: all)")
+    parser.add_argument("--out", type=Path, default=Path("results/benchmark.json"), help="JSON report to write")
+    args = parser.parse_args(argv)
+    repeats = args.repeats if args.repeats is not None else (1 if args.quick else 3)
+    if repeats < 1:
+        parser.error(f"--repeats {repeats} is invalid: must be >= 1")
+    report = benchmark_report(repeats=repeats, quick=args.quick, controller_ticks=args.controller_ticks,
+                              sections=args.sections, progress=lambda message: print(f"... {message}", flush=True))
+    write_json_atomically(args.out, report)
+    print(format_table(report))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
