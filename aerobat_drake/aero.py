@@ -384,8 +384,8 @@ class IndicialAero(LeafSystem):
     given the airflow, ξ̇ = M ξ + c is linear in ξ, and the airflow entry holds M and c, so one
     derivative is one matrix–vector product (in a diagram the inputs change only at the plant's
     steps, not at the integrator's stages). "strip loads" (Γ, downwash, lifts and the body wrenches;
-    airflow and ξ), "total force and moment" and "strip geometry" (the vortex segments) are computed
-    once per context and shared by every output.
+    airflow and ξ) and "total force and moment" are computed once per context and shared by every
+    output.
     """
 
     def __init__(self, strips: StripGeometry, config: AeroConfig | None = None,
@@ -416,7 +416,10 @@ class IndicialAero(LeafSystem):
         self._wagner_decay = self._rate.ravel()  # (2N,) 2 b_k / c per row of ξ
         self._twice = np.tile(np.arange(n), 2)  # strip of each row of ξ
         self._diagonal = np.arange(2 * n) * (2 * n + 1)  # flat indices of the diagonal of a (2N, 2N) matrix
-        self._segment_L = np.stack([strips.p_LQ, strips.e_s_L], axis=2)  # (N, 3, 2)
+        half_span_L = 0.5 * strips.width[:, None] * strips.e_s_L
+        self._vortex_ends_L = np.concatenate([np.stack([strips.p_LQ - half_span_L, strips.p_LQ + half_span_L], axis=2),
+                                              np.ones((n, 1, 2))], axis=1)  # (N, 4, 2): the ends Q ∓ ½Δy·e_s, homogeneous
+        self._force_axes_L = np.stack([strips.e_c_L, strips.e_n_L], axis=2)  # (N, 3, 2): [e_c e_n]
         self._flow_matrix = self._make_flow_matrix()
         self._lift_factor = self._rho * strips.width
         drag_factor = 0.5 * self._rho * strips.chord * strips.width
@@ -443,7 +446,6 @@ class IndicialAero(LeafSystem):
 
         self._airflow = cache("strip airflow", self._calc_airflow,
                               {self.input_port_ticket(p.get_index()) for p in (self._poses, self._velocities, self._wind)})
-        self._geometry = cache("strip geometry", self._calc_geometry, {self._airflow.ticket()})
         self._loads = cache("strip loads", self._calc_loads, {self._airflow.ticket(), self.xc_ticket()})
         self._totals = cache("total force and moment", self._calc_totals, {self._loads.ticket()})
         airflow, loads = {self._airflow.ticket()}, {self._loads.ticket()}
@@ -465,7 +467,7 @@ class IndicialAero(LeafSystem):
         self._total_force = vector_output("total_force_B", 3, self._totals, "force_B", totals)
         self._total_moment = vector_output("total_moment_B", 3, self._totals, "moment_B", totals)
         self._bound_vortex = self.DeclareVectorOutputPort(
-            "strip_bound_vortex_W", 6 * n, self._calc_bound_vortex, {self._geometry.ticket()})
+            "strip_bound_vortex_W", 6 * n, self._calc_bound_vortex, airflow)
         self._strip_force = self.DeclareVectorOutputPort(
             "strip_force_W", 3 * n, self._calc_strip_force, loads)
 
@@ -589,13 +591,6 @@ class IndicialAero(LeafSystem):
         raise RuntimeError(f"{self.get_name()}: strip {name} has a non-finite body pose, body velocity or wind "
                            f"at t = {context.get_time()} s")
 
-    def _calc_geometry(self, context, value) -> None:
-        """Quarter-chord points p_WQ and span axes e_s in W (for the bound vortex segments)."""
-        out = value.get_mutable_value()
-        X = self._airflow.Eval(context).X
-        G_W = X[self.strips.slot, :, :3] @ self._segment_L
-        out.p_WQ, out.e_s_W = X[self.strips.slot, :, 3] + G_W[:, :, 0], G_W[:, :, 1]
-
     def _calc_loads(self, context, value) -> None:
         """Γ and the downwash w (lifting line), the strip lifts ρUΓΔy, and the strip forces f = a_c e_c + a_n e_n,
         a_c = −ρΔyΓ u_n − ½ρcΔy C_D U u_c, a_n = ρΔyΓ u_c − ½ρcΔy C_D U u_n, summed into one wrench per body
@@ -643,13 +638,12 @@ class IndicialAero(LeafSystem):
 
     def _calc_strip_force(self, context, output) -> None:
         forces, X = self._loads.Eval(context), self._airflow.Eval(context).X
-        f_L = forces.chordwise[:, None] * self.strips.e_c_L + forces.normal[:, None] * self.strips.e_n_L
-        output.SetFromVector(np.einsum("nij,nj->ni", X[self.strips.slot, :, :3], f_L).ravel())
+        components = np.stack([forces.chordwise, forces.normal], axis=1)[:, :, None]  # (N, 2, 1): a_c, a_n
+        output.SetFromVector((X[self.strips.slot, :, :3] @ (self._force_axes_L @ components)).ravel())
 
     def _calc_bound_vortex(self, context, output) -> None:
-        geo = self._geometry.Eval(context)
-        half = 0.5 * self.strips.width[:, None] * geo.e_s_W
-        output.SetFromVector(np.hstack([geo.p_WQ - half, geo.p_WQ + half]).ravel())
+        ends_W = self._airflow.Eval(context).X[self.strips.slot] @ self._vortex_ends_L  # (N, 3, 2)
+        output.SetFromVector(np.swapaxes(ends_W, 1, 2).ravel())
 
     def state_space(self, context) -> AeroStateSpace:
         """A_ξ, B_ξ, C_ξ, D_ξ of the paper's eq. (1) at `context` (module docstring; ξ = [x1; x2])."""
