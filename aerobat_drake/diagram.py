@@ -169,18 +169,20 @@ class RunResult:
     """Wall seconds spent in the simulation."""
 
 
+def _all_finite(context) -> bool:
+    """Whether the context's continuous state and every discrete state group are finite."""
+    if not np.all(np.isfinite(context.get_continuous_state_vector().CopyToVector())):
+        return False
+    return all(np.all(np.isfinite(context.get_discrete_state(group).get_value()))
+               for group in range(context.num_discrete_state_groups()))
+
+
 def _check_finite(diagram: Diagram, root_context, time_s: float) -> None:
+    if _all_finite(root_context):  # the whole diagram's state at once; system by system only to name one
+        return
     for system in diagram.GetSystems():
-        context = system.GetMyContextFromRoot(root_context)
-        values = []
-        if context.num_continuous_states():
-            values.append(context.get_continuous_state_vector().CopyToVector())
-        for group in range(context.num_discrete_state_groups()):
-            values.append(context.get_discrete_state(group).get_value())
-        for value in values:
-            if not np.all(np.isfinite(value)):
-                raise SimulationDiverged(f"the state of system '{system.get_name()}' became non-finite by "
-                                         f"t = {time_s:.4f} s")
+        if not _all_finite(system.GetMyContextFromRoot(root_context)):
+            raise SimulationDiverged(f"the state of system '{system.get_name()}' became non-finite by t = {time_s:.4f} s")
 
 
 class _Progress:
