@@ -38,6 +38,7 @@ evaluation: multi-threaded OpenBLAS on a busy 2-core machine made them 10–50×
 """
 
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -46,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.planning import DirectCollocation
+from scipy.linalg import lapack
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 from pydrake.solvers import (
     IpoptSolver,
@@ -66,6 +68,7 @@ from aerobat_drake.config import (
 )
 from aerobat_drake.prediction import (
     LENGTHS,
+    ModelEvaluation,
     NUM_REGULATORS,
     NUM_STATES,
     OMEGA,
@@ -83,16 +86,72 @@ NUM_TRACKED = 5
 TRACKED = np.array([ROLL, PITCH, 14, 15, 16])
 """Indices of z in Y."""
 
-STATISTICS = ("wall_time", "evaluations", "status", "cost", "solves", "failures", "horizon", "success")
-"""Entries of the `solve_statistics` output: solve wall time (s); gradient evaluations of the defect
-constraint during the solve (the iteration count; Drake's solver details do not report iterations); the
-solver's status code (SNOPT `info`, IPOPT `status`); the cost J; cumulative solves; cumulative failures;
-the optimal t_f (s); 1 if the last solve succeeded, else 0."""
+STATISTICS = ("wall_time", "iterations", "status", "cost", "solves", "failures", "horizon", "success", "defect",
+              "converged")
+"""Entries of the `solve_statistics` output: solve wall time (s); iterations (SQP: quadratic programs
+solved; NLP: gradient evaluations of the defect constraint, Drake's solver details report no iteration
+count); the (last) solver's status code (SNOPT `info`, IPOPT `status`); the cost J; cumulative solves;
+cumulative failures; the optimal t_f (s); 1 if the last solve succeeded, else 0; the largest scaled defect
+max_i |d_i|/s_i of its knots; 1 if it passed the optimality test, else 0."""
 
 _STATE_SCALE = np.array([1e-3] * 6 + [0.1] * 6 + [0.1, 0.1] + [1.0] * 3)
 """Typical magnitudes of Y (m, m/s, rad, rad/s): variable scaling and defect-row scaling."""
 _COMMAND_SCALE = 1e-3
 _HORIZON_SCALE = 1e-4
+_QP_HORIZON_SCALE = 1e-2
+"""Scale of t_f in the SQP's quadratic programs, s."""
+_STROKE_MARGIN = 2e-4
+"""m: the SQP's linearised regulator-length strokes within this of a stroke limit enter its first QP."""
+_EIGENVALUE_FLOOR = 1e-8
+"""Eigenvalues of the SQP's scaled reduced Hessian are floored at this fraction of the largest one."""
+
+
+def _convexified(hessian: np.ndarray, at_bound: np.ndarray) -> np.ndarray:
+    """A positive-definite stand-in for a symmetric (scaled) Hessian that keeps its rows of the variables
+    not at a bound (`at_bound`: boolean mask) where those are positive definite: the Hessian itself if it
+    is positive definite.
+
+    Near a solution with active bounds the program's reduced Hessian is positive definite on the free
+    variables only; changing it there would turn Newton's quadratic convergence into a linear one. So the
+    free block H_FF keeps its value if it is positive definite and otherwise has its eigenvalues replaced
+    by their magnitudes (floored at `_EIGENVALUE_FLOOR` of the largest entry of H), the coupling H_FB is
+    kept, and the bound block becomes H_BF H_FF⁻¹ H_FB + diag(|H_BB|) (a positive Schur complement).
+    """
+    if lapack.dpotrf(hessian, lower=1)[1] == 0:
+        return hessian
+    free, bound = np.flatnonzero(~at_bound), np.flatnonzero(at_bound)
+    floor = _EIGENVALUE_FLOOR * max(float(np.abs(hessian).max()), 1e-300)
+    if not free.size or not bound.size:
+        values, vectors = np.linalg.eigh(hessian)
+        return (vectors * np.maximum(np.abs(values), floor)) @ vectors.T
+    out = hessian.copy()
+    block = hessian[np.ix_(free, free)]
+    factor, info = lapack.dpotrf(block, lower=1, clean=1)
+    if info == 0:
+        coupling = lapack.dtrtrs(factor, hessian[np.ix_(free, bound)], lower=1)[0]  # L_F⁻¹ H_FB
+    else:
+        values, vectors = np.linalg.eigh(block)
+        values = np.sqrt(np.maximum(np.abs(values), floor))
+        out[np.ix_(free, free)] = (vectors * values**2) @ vectors.T
+        coupling = (vectors.T @ hessian[np.ix_(free, bound)]) / values[:, None]
+    if bound.size:
+        out[np.ix_(bound, bound)] = coupling.T @ coupling + np.diag(np.maximum(np.abs(np.diagonal(hessian)[bound]),
+                                                                                 floor))
+    return out
+
+
+def _blas_threads_limiter():
+    """A context factory that holds BLAS to one thread during a solve (threadpoolctl, if installed).
+
+    Idle OpenBLAS worker threads spin: on a busy 2-core machine that made the small dense products of a
+    solve several times slower. Without threadpoolctl the solve runs with the process's BLAS setting.
+    """
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:
+        return contextlib.nullcontext
+    controller = ThreadpoolController()
+    return lambda: controller.limit(limits=1, user_api="blas")
 
 
 @dataclasses.dataclass
@@ -111,8 +170,31 @@ class ControllerConfig:
     how tightly SNOPT's relative optimality tolerance resolves the optimum."""
     command_weight: float = 1000.0
     """r, weight on |Ω_i − L_nom|² (1/m²): a regularisation (0 gives the paper's cost exactly)."""
+    method: str = "sqp"
+    """"sqp" (:class:`CollocationSQP`: quadratic programs on the linearised defects, within a 200 Hz
+    budget) or "nlp" (:class:`CollocationProgram`: the solver iterates on the nonlinear program itself)."""
     solver: str = "snopt"
-    """"snopt" or "ipopt"."""
+    """"snopt" or "ipopt": the solver of the program ("nlp") or of each quadratic program ("sqp")."""
+    sqp_iterations: int = 2
+    """At most this many SQP iterations per solve from a warm start."""
+    sqp_exact_hessian_iterations: int = 1
+    """In a warm-started solve, the first this many SQP iterations evaluate the Lagrangian's Hessian; the
+    later ones keep the last (its constraint part: second derivatives of F cost as much as a QP). A cold
+    start evaluates it in every iteration."""
+    sqp_cold_start_iterations: int = 20
+    """At most this many SQP iterations per solve from the constant guess (the first tick)."""
+    sqp_defect_tolerance: float = 1e-6
+    """The SQP has converged (stops early) when max_i |d_i|/s_i ≤ this (s: the typical magnitudes of Y:
+    1 mm, 0.1 m/s, 0.1 rad, 1 rad/s) and its last step is within `sqp_step_tolerance`."""
+    sqp_step_tolerance: float = 1e-4
+    """... and max_i |δ𝒫_i|/s_i ≤ this (s: 1 mm for Ω, 10 ms for t_f)."""
+    sqp_step_limits: list[float] = dataclasses.field(default_factory=lambda: [2e-3, 2e-3])
+    """[ΔΩ (m), Δt_f (s)]: the largest change of each command and of t_f in one SQP iteration (a trust
+    region: far from a solution, full steps on the linearisation wander; t_f enters F through the crank
+    phases of all knots, with 12 harmonics)."""
+    sqp_time_budget: float = 0.0
+    """s; if > 0, no SQP iteration is started that would end after this wall time from the solve's start
+    (estimated from the previous iteration). 0: the iteration limits alone (deterministic)."""
     snopt_options: dict[str, float] = dataclasses.field(default_factory=lambda: {
         "Major feasibility tolerance": 1e-6,
         "Major optimality tolerance": 1e-4,
@@ -142,7 +224,18 @@ class ControllerConfig:
         if not any(w > 0 for w in self.weights):
             raise ConfigError(f"{path}.weights = {self.weights!r} is invalid: at least one weight must be > 0")
         check_nonnegative(f"{path}.command_weight", self.command_weight)
+        check_choice(f"{path}.method", self.method, ("sqp", "nlp"))
         check_choice(f"{path}.solver", self.solver, ("snopt", "ipopt"))
+        for name in ("sqp_iterations", "sqp_exact_hessian_iterations", "sqp_cold_start_iterations"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and 1 <= value <= 1000):
+                raise ConfigError(f"{path}.{name} = {value!r} is invalid: must be an integer in [1, 1000]")
+        check_positive(f"{path}.sqp_defect_tolerance", self.sqp_defect_tolerance)
+        check_positive(f"{path}.sqp_step_tolerance", self.sqp_step_tolerance)
+        check_length(f"{path}.sqp_step_limits", self.sqp_step_limits, 2)
+        for i, value in enumerate(self.sqp_step_limits):
+            check_positive(f"{path}.sqp_step_limits[{i}]", value)
+        check_nonnegative(f"{path}.sqp_time_budget", self.sqp_time_budget)
         for name in ("snopt_options", "ipopt_options"):
             for key, value in getattr(self, name).items():
                 if not math.isfinite(value):
@@ -152,6 +245,102 @@ class ControllerConfig:
 def knot_times(horizon: float, knots: int) -> np.ndarray:
     """t_k = k·t_f/(n − 1), s."""
     return np.linspace(0.0, horizon, knots)
+
+
+@dataclasses.dataclass
+class HermiteSimpsonLinearization:
+    """The defects of a knot sequence and their derivative blocks (SI units; m = n − 1 intervals).
+
+    d_k depends on Y_k, Y_{k+1}, Ω_k, Ω_{k+1} and t_f only: `d_y0`, `d_y1` (m, 17, 17), `d_u0`, `d_u1`
+    (m, 17, 6) and `d_tf` (m, 17) are those partial derivatives. The model evaluations at the knots (F, F_Y,
+    F_Ω, F_φ) and at the interval midpoints (Y_c, F_c, F_c,Y, F_c,φ) are kept for second derivatives.
+    """
+
+    states: np.ndarray
+    commands: np.ndarray
+    horizon: float
+    phases: np.ndarray
+    """φ at the knots (n), rad."""
+    midpoint_phases: np.ndarray
+    """φ at the interval midpoints (m), rad."""
+    defects: np.ndarray
+    d_y0: np.ndarray
+    d_y1: np.ndarray
+    d_u0: np.ndarray
+    d_u1: np.ndarray
+    d_tf: np.ndarray
+    f: np.ndarray
+    fy: np.ndarray
+    fu: np.ndarray
+    fphi: np.ndarray
+    yc: np.ndarray
+    uc: np.ndarray
+    fc: np.ndarray
+    fcy: np.ndarray
+    fcphi: np.ndarray
+
+    def jacobian(self) -> np.ndarray:
+        """The defects' derivative (17(n − 1), 23n + 1) with respect to 𝒴 = [Y_1 … Y_n, Ω_1 … Ω_n, t_f]."""
+        m, ns = self.defects.shape
+        n, nu = m + 1, NUM_REGULATORS
+        jac = np.zeros((m, ns, (ns + nu) * n + 1))
+        rows = np.arange(m)
+        jac_y = jac[:, :, :ns * n].reshape(m, ns, n, ns)
+        jac_u = jac[:, :, ns * n:(ns + nu) * n].reshape(m, ns, n, nu)
+        jac_y[rows, :, rows, :] = self.d_y0
+        jac_y[rows, :, rows + 1, :] = self.d_y1
+        jac_u[rows, :, rows, :] = self.d_u0
+        jac_u[rows, :, rows + 1, :] = self.d_u1
+        jac[:, :, -1] = self.d_tf
+        return jac.reshape(m * ns, -1)
+
+
+def hermite_simpson_linearization(model: PredictionModel, states, commands, horizon: float, phase0: float,
+                                  air_velocity_B=None) -> HermiteSimpsonLinearization:
+    """The compressed Hermite–Simpson defects (see :func:`hermite_simpson_defects`) with their analytic
+    derivative blocks."""
+    return _linearize(model, states, commands, horizon, phase0, air_velocity_B, order=1)[0]
+
+
+def _linearize(model: PredictionModel, states, commands, horizon: float, phase0: float, air_velocity_B,
+               order: int) -> tuple[HermiteSimpsonLinearization, tuple[ModelEvaluation, ModelEvaluation]]:
+    """:func:`hermite_simpson_linearization` and the model evaluations at the knots and the midpoints
+    (of `order` 2 for second derivatives)."""
+    y = np.asarray(states, dtype=float)
+    u = np.asarray(commands, dtype=float)
+    n = y.shape[0]
+    m = n - 1
+    h = horizon / m
+    rate = model.phase_rate
+    k = np.arange(n)
+    kc = k[:-1] + 0.5
+    phases, midpoint_phases = phase0 + rate * h * k, phase0 + rate * h * kc
+    knots = model.evaluate(y, u, phases, air_velocity_B, order)
+    f, fy, fu, fphi = knots.f, knots.fy, knots.fu, knots.fphi
+    yc = 0.5 * (y[:-1] + y[1:]) + (h / 8) * (f[:-1] - f[1:])
+    uc = 0.5 * (u[:-1] + u[1:])
+    midpoints = model.evaluate(yc, uc, midpoint_phases, air_velocity_B, order)
+    fc, fcy, fcphi = midpoints.f, midpoints.fy, midpoints.fphi
+    defects = y[1:] - y[:-1] - (h / 6) * (f[:-1] + 4 * fc + f[1:])
+
+    eye = np.eye(NUM_STATES)
+    # d/dt_f of F at the knots and of Y_c (through h and through the phases).
+    df_dtf = fphi * (rate * k / m)[:, None]
+    dyc_dtf = (f[:-1] - f[1:]) / (8 * m) + (h / 8) * (df_dtf[:-1] - df_dtf[1:])
+    a0, a1 = fy[:-1], fy[1:]
+    # Y_c = (Y_k + Y_{k+1})/2 + (h/8)(F_k − F_{k+1}), so ∂F_c/∂Y_k = F_c,Y (I/2 + (h/8) A_k), etc.
+    fcy_a0, fcy_a1 = fcy @ a0, fcy @ a1
+    fcy_fu = (h / 8) * (fcy @ fu)
+    dfc_dtf = np.einsum("nij,nj->ni", fcy, dyc_dtf) + fcphi * (rate * kc / m)[:, None]
+    return HermiteSimpsonLinearization(
+        states=y, commands=u, horizon=float(horizon), phases=phases, midpoint_phases=midpoint_phases,
+        defects=defects,
+        d_y0=-eye - (h / 6) * (a0 + 2 * fcy + (h / 2) * fcy_a0),
+        d_y1=eye - (h / 6) * (a1 + 2 * fcy - (h / 2) * fcy_a1),
+        d_u0=-(h / 6) * (3 * fu + 4 * fcy_fu),
+        d_u1=-(h / 6) * (3 * fu - 4 * fcy_fu),
+        d_tf=-(f[:-1] + 4 * fc + f[1:]) / (6 * m) - (h / 6) * (df_dtf[:-1] + 4 * dfc_dtf + df_dtf[1:]),
+        f=f, fy=fy, fu=fu, fphi=fphi, yc=yc, uc=uc, fc=fc, fcy=fcy, fcphi=fcphi), (knots, midpoints)
 
 
 def hermite_simpson_defects(model: PredictionModel, states, commands, horizon: float, phase0: float,
@@ -166,44 +355,18 @@ def hermite_simpson_defects(model: PredictionModel, states, commands, horizon: f
         defects (n − 1, 17) in the units of Y, and if `jacobian`, their derivative (17(n − 1), 23n + 1)
         with respect to 𝒴 = [Y_1 … Y_n, Ω_1 … Ω_n, t_f].
     """
+    if jacobian:
+        linearization = hermite_simpson_linearization(model, states, commands, horizon, phase0, air_velocity_B)
+        return linearization.defects, linearization.jacobian()
     y = np.asarray(states, dtype=float)
     u = np.asarray(commands, dtype=float)
     n = y.shape[0]
-    m = n - 1
-    h = horizon / m
-    rate = model.phase_rate
+    h = horizon / (n - 1)
     k = np.arange(n)
-    f, fy, fu, fphi = model.derivatives_and_jacobians(y, u, phase0 + rate * h * k, air_velocity_B, jacobian)
+    f = model.derivatives(y, u, phase0 + model.phase_rate * h * k, air_velocity_B)
     yc = 0.5 * (y[:-1] + y[1:]) + (h / 8) * (f[:-1] - f[1:])
-    uc = 0.5 * (u[:-1] + u[1:])
-    kc = k[:-1] + 0.5
-    fc, fcy, _, fcphi = model.derivatives_and_jacobians(yc, uc, phase0 + rate * h * kc, air_velocity_B, jacobian)
-    defects = y[1:] - y[:-1] - (h / 6) * (f[:-1] + 4 * fc + f[1:])
-    if not jacobian:
-        return defects
-
-    ns, nu = NUM_STATES, NUM_REGULATORS
-    eye = np.eye(ns)
-    # d/dt_f of F at the knots and of Y_c (through h and through the phases).
-    df_dtf = fphi * (rate * k / m)[:, None]
-    dyc_dtf = (f[:-1] - f[1:]) / (8 * m) + (h / 8) * (df_dtf[:-1] - df_dtf[1:])
-    a0, a1 = fy[:-1], fy[1:]
-    # Y_c = (Y_k + Y_{k+1})/2 + (h/8)(F_k − F_{k+1}), so ∂F_c/∂Y_k = F_c,Y (I/2 + (h/8) A_k), etc.
-    fcy_a0, fcy_a1 = fcy @ a0, fcy @ a1
-    fcy_fu = (h / 8) * (fcy @ fu)
-    dfc_dtf = np.einsum("nij,nj->ni", fcy, dyc_dtf) + fcphi * (rate * kc / m)[:, None]
-
-    jac = np.zeros((m, ns, (ns + nu) * n + 1))
-    rows = np.arange(m)
-    jac_y = jac[:, :, :ns * n].reshape(m, ns, n, ns)
-    jac_u = jac[:, :, ns * n:(ns + nu) * n].reshape(m, ns, n, nu)
-    jac_y[rows, :, rows, :] = -eye - (h / 6) * (a0 + 2 * fcy + (h / 2) * fcy_a0)
-    jac_y[rows, :, rows + 1, :] = eye - (h / 6) * (a1 + 2 * fcy - (h / 2) * fcy_a1)
-    jac_u[rows, :, rows, :] = -(h / 6) * (3 * fu + 4 * fcy_fu)
-    jac_u[rows, :, rows + 1, :] = -(h / 6) * (3 * fu - 4 * fcy_fu)
-    jac[:, :, -1] = (-(f[:-1] + 4 * fc + f[1:]) / (6 * m)
-                     - (h / 6) * (df_dtf[:-1] + 4 * dfc_dtf + df_dtf[1:]))
-    return defects, jac.reshape(m * ns, -1)
+    fc = model.derivatives(yc, 0.5 * (u[:-1] + u[1:]), phase0 + model.phase_rate * h * (k[:-1] + 0.5), air_velocity_B)
+    return y[1:] - y[:-1] - (h / 6) * (f[:-1] + 4 * fc + f[1:])
 
 
 def hermite_interpolate(model: PredictionModel, states, commands, horizon: float, phase0: float, times,
@@ -225,6 +388,20 @@ def hermite_interpolate(model: PredictionModel, states, commands, horizon: float
     return y_t, u_t
 
 
+def _runge_kutta_step(model: PredictionModel, state, command, phase: float, steps, air_velocity_B=None) -> np.ndarray:
+    """Y after one classical Runge–Kutta step of each length in `steps` (s) from `state` (17) at crank angle
+    `phase` (rad) with Ω = `command` held: (len(steps), 17). The steps are taken side by side (batched)."""
+    dt = np.asarray(steps, dtype=float)[:, None]
+    y = np.tile(np.asarray(state, dtype=float), (dt.shape[0], 1))
+    u = np.tile(np.asarray(command, dtype=float), (dt.shape[0], 1))
+    rate = model.phase_rate
+    k1 = model.derivatives(y, u, phase + 0 * dt[:, 0], air_velocity_B)
+    k2 = model.derivatives(y + 0.5 * dt * k1, u, phase + 0.5 * rate * dt[:, 0], air_velocity_B)
+    k3 = model.derivatives(y + 0.5 * dt * k2, u, phase + 0.5 * rate * dt[:, 0], air_velocity_B)
+    k4 = model.derivatives(y + dt * k3, u, phase + rate * dt[:, 0], air_velocity_B)
+    return y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 @dataclasses.dataclass
 class CollocationSolution:
     """One solve: knot states (n, 17), commands (n, 6), t_f (s), and the solver's report."""
@@ -236,9 +413,16 @@ class CollocationSolution:
     status: int
     cost: float
     wall_time: float
-    evaluations: int
+    iterations: int
+    """SQP: quadratic programs solved. NLP: gradient evaluations of the defect constraint (Drake's solver
+    details report no iteration count; SNOPT evaluates once per major iteration and line-search step)."""
     solver: str
     result: MathematicalProgramResult | None = None
+    """The (last) solver result."""
+    defect: float = math.nan
+    """max_i |d_i|/s_i of the returned knots (s: the typical magnitudes of Y)."""
+    converged: bool = False
+    """The solver's optimality test passed (NLP: = success; SQP: defects and last step within tolerance)."""
 
     @property
     def decision_vector(self) -> np.ndarray:
@@ -265,7 +449,63 @@ def _solver_status(result: MathematicalProgramResult) -> int:
     return int(details.info) if hasattr(details, "info") else int(details.status)
 
 
-class CollocationProgram:
+class _HorizonProgram:
+    """What both formulations share: guesses, the cost J and the defects of a knot sequence."""
+
+    model: PredictionModel
+    config: ControllerConfig
+    knots: int
+
+    def tracking_cost(self, states, commands, reference) -> float:
+        """J = Σ_i (z_i − z_ref)ᵀ C (z_i − z_ref) + r Σ_i |Ω_i − L_nom|² of knots (n, 17) and commands (n, 6)."""
+        z_ref = np.zeros(NUM_TRACKED)
+        z_ref[:2] = reference
+        error = np.asarray(states)[:, TRACKED] - z_ref
+        command = np.asarray(commands) - self.model.lengths_nominal
+        return float(np.sum(np.asarray(self.config.weights) * error**2) + self.config.command_weight * np.sum(command**2))
+
+    def scaled_defect(self, x, phase0: float, air_velocity_B=None) -> float:
+        """max_i |d_i|/s_i of a decision vector 𝒴 (s: the typical magnitudes of Y)."""
+        n, ns, nu = self.knots, NUM_STATES, NUM_REGULATORS
+        x = np.asarray(x, dtype=float)
+        d = hermite_simpson_defects(self.model, x[:ns * n].reshape(n, ns), x[ns * n:(ns + nu) * n].reshape(n, nu),
+                                    float(x[-1]), phase0, air_velocity_B)
+        return float(np.max(np.abs(d / _STATE_SCALE)))
+
+    def constant_guess(self, initial_state) -> np.ndarray:
+        """𝒴 with every knot at `initial_state`, Ω = L_nom and t_f at the middle of its bounds."""
+        n = self.knots
+        y0 = np.asarray(initial_state, dtype=float)
+        return np.concatenate([np.tile(y0, n), np.tile(self.model.lengths_nominal, n),
+                               [0.5 * sum(self.config.horizon_bounds)]])
+
+    def shifted_guess(self, previous, shift: float, initial_state, phase0_previous: float,
+                      air_velocity_B=None) -> np.ndarray:
+        """A warm start: the previous solution's Hermite interpolant resampled from t = `shift` (s) on.
+
+        The new knots are at shift + k·h_prev; beyond the previous t_f the state is extrapolated by a
+        classical Runge–Kutta step of F from the previous last knot with its command held. Y_1 is replaced
+        by the measured state and Ω and the lengths are clamped to the strokes.
+        """
+        n, ns, nu = self.knots, NUM_STATES, NUM_REGULATORS
+        y_prev = previous[:ns * n].reshape(n, ns)
+        u_prev = previous[ns * n:(ns + nu) * n].reshape(n, nu)
+        tf = float(previous[-1])
+        times = shift + knot_times(tf, n)
+        y, u = hermite_interpolate(self.model, y_prev, u_prev, tf, phase0_previous, times, air_velocity_B)
+        beyond = np.flatnonzero(times > tf)
+        if beyond.size:
+            y[beyond] = _runge_kutta_step(self.model, y_prev[-1], u_prev[-1], phase0_previous + self.model.phase_rate * tf,
+                                          times[beyond] - tf, air_velocity_B)
+        y[0] = initial_state
+        y[1:, LENGTHS] = np.clip(y[1:, LENGTHS], self.model.lengths_min, self.model.lengths_max)
+        u = np.clip(u, self.model.lengths_min, self.model.lengths_max)
+        tf = float(np.clip(tf, *self.config.horizon_bounds))
+        return np.concatenate([y.ravel(), u.ravel(), [tf]])
+
+
+
+class CollocationProgram(_HorizonProgram):
     """The Hermite–Simpson MathematicalProgram, built once; :meth:`solve` updates it and solves.
 
     Attributes kept for inspection: `prog`, `states` (n, 17) and `commands` (n, 6) decision-variable
@@ -309,6 +549,7 @@ class CollocationProgram:
         self.defects = prog.AddConstraint(self._defect_function, np.zeros(num_defects), np.zeros(num_defects),
                                           self.variables, "hermite_simpson_defects")
         self.defects.evaluator().SetGradientSparsityPattern(self._defect_sparsity())
+        self._threads = _blas_threads_limiter()
 
         self.initial_state = prog.AddBoundingBoxConstraint(np.zeros(NUM_STATES), np.zeros(NUM_STATES), self.states[0])
         self.initial_state.evaluator().set_description("initial_state")
@@ -389,39 +630,315 @@ class CollocationProgram:
             guess = self.constant_guess(initial_state)
         self.evaluations = 0
         start = time.perf_counter()
-        result = self.solver.Solve(self.prog, np.asarray(guess, dtype=float), self.options)
+        with self._threads():
+            result = self.solver.Solve(self.prog, np.asarray(guess, dtype=float), self.options)
         wall = time.perf_counter() - start
         y, u, tf = self._unpack(result.GetSolution(self.variables))
+        success = bool(result.is_success())
         return CollocationSolution(
-            states=y.copy(), commands=u.copy(), horizon=float(tf), success=bool(result.is_success()),
+            states=y.copy(), commands=u.copy(), horizon=float(tf), success=success,
             status=_solver_status(result), cost=float(result.get_optimal_cost()), wall_time=wall,
-            evaluations=self.evaluations, solver=self.solver_name, result=result)
+            iterations=self.evaluations, solver=self.solver_name, result=result,
+            defect=self.scaled_defect(result.GetSolution(self.variables), phase0, air_velocity_B), converged=success)
 
-    def constant_guess(self, initial_state) -> np.ndarray:
-        """𝒴 with every knot at `initial_state`, Ω = L_nom and t_f at the middle of its bounds."""
+
+class CollocationSQP(_HorizonProgram):
+    """The same program solved by sequential quadratic programming, for a real 200 Hz budget.
+
+    Each iteration linearises the Hermite–Simpson defects about the current iterate 𝒴̄ (one vectorised
+    evaluation of F, its Jacobians and its second derivatives at the knots and midpoints) and solves the
+    quadratic program
+
+        minimise    ∇Jᵀδ + ½ δᵀ ∇²ℒ δ
+        subject to  d(𝒴̄) + ∂d/∂𝒴 δ = 0,   Y_1 = measured state,   the strokes,   the t_f bounds,
+
+    with ℒ = J + λᵀd the program's Lagrangian (multipliers λ from the adjoint equations at 𝒴̄; its exact
+    Hessian, made positive definite where it is not). The linearised defects determine δY from
+    δ𝒫 = δ[Ω_1 … Ω_n, t_f] (they are solved knot by knot, "condensing"), so the QP that SNOPT or IPOPT
+    solves has the n·6 + 1 decision variables 𝒫 = [Ω, t_f] with their stroke and horizon bounds, the
+    regulator-length strokes of Y_2 … Y_n as linear constraints and a quadratic cost: all evaluated in C++,
+    no Python callbacks. The program is built once; each iteration updates its cost and the length
+    constraints (UpdateCoefficients). An iterate at which the defects vanish and the QP step is zero is a
+    KKT point of the program of :class:`CollocationProgram` (tests/test_controller.py compares the two and
+    Drake's DirectCollocation).
+
+    Attributes kept for inspection: `prog`, `commands` (n, 6) and `horizon` (t_f) decision variables, and
+    the bindings `command_strokes`, `horizon_bounds`, `state_strokes` and `cost`.
+    """
+
+    def __init__(self, model: PredictionModel, config: ControllerConfig = ControllerConfig(), solver: str | None = None):
+        config.validate("controller")
+        self.model = model
+        self.config = config
+        self.solver_name = solver or config.solver
+        check_choice("solver", self.solver_name, ("snopt", "ipopt"))
+        self.solver = SnoptSolver() if self.solver_name == "snopt" else IpoptSolver()
+        if not self.solver.available():
+            raise RuntimeError(f"the {self.solver_name} solver is not available in this Drake build")
+        n = self.knots = config.knots
+        ns, nu = NUM_STATES, NUM_REGULATORS
+        self._np = nu * n + 1  # 𝒫 = [Ω_1 … Ω_n, t_f]
+        self._scale = np.concatenate([np.full(nu * n, _COMMAND_SCALE), [_QP_HORIZON_SCALE]])
+        prog = self.prog = MathematicalProgram()
+        # The QP's variables w are the step of 𝒫 in the units of its scale (Ω in mm, t_f in 10 ms), whitened
+        # by the Hessian: δ𝒫 = s ⊙ (T w) with Tᵀ H T = I. Its cost ½|w|² + gᵀw has an exact identity Hessian,
+        # which the solvers' quasi-Newton methods start from (Drake passes them no Hessian), so that they
+        # solve each QP in a few iterations; the bounds of 𝒫 become linear constraints on w.
+        self.step = prog.NewContinuousVariables(self._np, "w")
+        self.bounds = prog.AddBoundingBoxConstraint(np.full(self._np, -np.inf), np.full(self._np, np.inf), self.step)
+        self.bounds.evaluator().set_description("strokes and horizon bounds of the variables at a bound")
+        # (Drake does not add a constraint without rows: they start with one empty row.)
+        self.free_bounds = prog.AddLinearConstraint(np.zeros((1, self._np)), [-np.inf], [np.inf], self.step)
+        self.free_bounds.evaluator().set_description("strokes and horizon bounds of the free variables")
+        self.state_strokes = prog.AddLinearConstraint(np.zeros((1, self._np)), [-np.inf], [np.inf], self.step)
+        self.state_strokes.evaluator().set_description("regulator_length_strokes (linearised)")
+        self.cost = prog.AddQuadraticCost(np.eye(self._np), np.zeros(self._np), 0.0, self.step, is_convex=True)
+        self.cost.evaluator().set_description("quadratic model of the Lagrangian along the linearised defects")
+        self._step_options = _solver_options(config)
+        self._step_options.SetOption(SnoptSolver.id(), "Scale option", 0)  # the QP is scaled already
+        self.options = self._step_options
+        self._identity, self._zero = np.eye(self._np), np.zeros(self._np)
+        limits = np.asarray(config.sqp_step_limits, dtype=float)
+        self._step_limit = np.concatenate([np.full(nu * n, limits[0]), [limits[1]]]) / self._scale
+        self._weights = np.asarray(config.weights, dtype=float)
+        self._lower = np.concatenate([np.tile(model.lengths_min, n), [config.horizon_bounds[0]]])
+        self._upper = np.concatenate([np.tile(model.lengths_max, n), [config.horizon_bounds[1]]])
+        # Directions: δ𝒫 (n·6 + 1 columns) and the offset of δY forced by the defects and Y_1 (last column).
+        k = self._np + 1
+        self._du = np.zeros((n, nu, k))
+        for i in range(n):
+            self._du[i, :, nu * i:nu * (i + 1)] = np.eye(nu)
+        self._dt = np.zeros(k)
+        self._dt[self._np - 1] = 1.0
+        self._fu_du = model.evaluate(np.zeros((1, ns)), np.zeros((1, nu)), [0.0], order=1).fu @ self._du
+        self._command_hessian = np.zeros((k, k))
+        self._command_hessian[:nu * n, :nu * n] = 2 * config.command_weight * np.eye(nu * n)
+        self._threads = _blas_threads_limiter()
+
+    # ---- one iteration ----
+
+    def _directions(self, lin: HermiteSimpsonLinearization, initial_state):
+        """δY_i = D_i [δ𝒫; 1] along the linearised defects with δY_1 = Y_1,measured − Ȳ_1: (n, 17, n·6 + 2)."""
+        n, nu, np_ = self.knots, NUM_REGULATORS, self._np
+        m = n - 1
+        b_inverse = np.linalg.inv(lin.d_y1)
+        g = np.zeros((m, NUM_STATES, np_ + 1))
+        g_u = g[:, :, :nu * n].reshape(m, NUM_STATES, n, nu)
+        intervals = np.arange(m)
+        g_u[intervals, :, intervals] = lin.d_u0
+        g_u[intervals, :, intervals + 1] = lin.d_u1
+        g[:, :, np_ - 1] = lin.d_tf
+        g[:, :, np_] = lin.defects
+        g = b_inverse @ g
+        a = b_inverse @ lin.d_y0
+        directions = np.zeros((n, NUM_STATES, np_ + 1))
+        directions[0, :, np_] = np.asarray(initial_state, dtype=float) - lin.states[0]
+        for i in range(m):
+            directions[i + 1] = -(a[i] @ directions[i] + g[i])
+        return directions, b_inverse
+
+    def _multipliers(self, lin: HermiteSimpsonLinearization, b_inverse, gradient_y):
+        """λ of the defects from the adjoint equations ∂J/∂Y_i + Σ_k (∂d_k/∂Y_i)ᵀ λ_k = 0, i = 2 … n."""
+        m = self.knots - 1
+        multipliers = np.empty((m, NUM_STATES))
+        rhs = gradient_y[m]
+        for i in range(m - 1, -1, -1):
+            multipliers[i] = -b_inverse[i].T @ rhs
+            if i:
+                rhs = gradient_y[i] + lin.d_y0[i].T @ multipliers[i]
+        return multipliers
+
+    def _lagrangian_hessian(self, lin: HermiteSimpsonLinearization, evaluations, directions, multipliers):
+        """∇²(λᵀd) along the directions (n·6 + 2)² (the second-order chain rule through the knots, the
+        midpoint states Y_c and the phases φ_k = φ0 + 2πf k t_f/(n − 1))."""
+        knots, midpoints = evaluations
         n = self.knots
-        y0 = np.asarray(initial_state, dtype=float)
-        return np.concatenate([np.tile(y0, n), np.tile(self.model.lengths_nominal, n),
-                               [0.5 * sum(self.config.horizon_bounds)]])
+        m = n - 1
+        h = lin.horizon / m
+        rate = self.model.phase_rate
+        dt = self._dt
+        knot_phase = rate * np.arange(n) / m  # ∂φ_k/∂t_f
+        mid_phase = rate * (np.arange(m) + 0.5) / m
+        df = lin.fy @ directions + self._fu_du + (lin.fphi * knot_phase[:, None])[:, :, None] * dt
+        dyc = (0.5 * (directions[:-1] + directions[1:]) + (h / 8) * (df[:-1] - df[1:])
+               + ((lin.f[:-1] - lin.f[1:]) / (8 * m))[:, :, None] * dt)
+        dfc = (lin.fcy @ dyc + 0.5 * (self._fu_du[:-1] + self._fu_du[1:])
+               + (lin.fcphi * mid_phase[:, None])[:, :, None] * dt)
+        # d_k = Y_{k+1} − Y_k − (h/6)(F_k + 4F_c + F_{k+1}), Y_c = (Y_k + Y_{k+1})/2 + (h/8)(F_k − F_{k+1}):
+        # weights of ∇²F at the knots and midpoints, and the rank-2 terms of h = t_f/(n − 1).
+        knot_sum = np.zeros((n, NUM_STATES))
+        knot_sum[:-1] += multipliers
+        knot_sum[1:] += multipliers
+        nu_c = np.einsum("kij,ki->kj", lin.fcy, multipliers)  # F_c,Yᵀ λ_k
+        knot_weights = -(h / 6) * knot_sum
+        knot_weights[:-1] -= (h * h / 12) * nu_c
+        knot_weights[1:] += (h * h / 12) * nu_c
+        k = dt.size
+        w_knots = np.concatenate([directions, (knot_phase[:, None] * dt)[:, None, :]], axis=1)
+        w_mid = np.concatenate([dyc, (mid_phase[:, None] * dt)[:, None, :]], axis=1)
+        hessian = (w_knots.reshape(-1, k).T @ (knots.weighted_hessians(knot_weights) @ w_knots).reshape(-1, k)
+                   + w_mid.reshape(-1, k).T @ (midpoints.weighted_hessians(-(4 * h / 6) * multipliers)
+                                               @ w_mid).reshape(-1, k))
+        a = (np.einsum("ni,nik->k", knot_sum, df) / 6 + (4 / 6) * np.einsum("ji,jik->k", multipliers, dfc)
+             + (h / 12) * np.einsum("ji,jik->k", nu_c, df[:-1] - df[1:]))
+        hessian -= (np.outer(dt, a) + np.outer(a, dt)) / m
+        return hessian
 
-    def shifted_guess(self, previous, shift: float, initial_state, phase0_previous: float,
-                      air_velocity_B=None) -> np.ndarray:
-        """A warm start: the previous solution's Hermite interpolant resampled from t = `shift` (s) on.
+    def _solve_step(self, h, g, at_bound, lower, upper, length_rows, length_offsets):
+        """The QP for the scaled step σ: min ½σᵀHσ + gᵀσ within [lower, upper] ∩ the step limits, with the
+        linearised lengths `length_offsets` + `length_rows` σ (m) within their strokes. Returns (σ, the
+        solver's result).
 
-        The new knots are at shift + k·h_prev (held at the previous t_f beyond it); Y_1 is replaced by the
-        measured state and Ω is clamped to the strokes.
+        Its variables are w = [T_Fᵀ⁻¹σ_F, σ_B]: the variables F not at a bound are whitened by the Cholesky
+        factor of H_FF (an identity Hessian block, which the solvers' quasi-Newton methods start from:
+        Drake passes them no Hessian, and the free block is where Newton's step lives), the variables B at
+        a bound keep their bounds as simple bounds (SNOPT holds them nonbasic). The free variables' bounds
+        are linear constraints on w, and so are the lengths' strokes: those within `_STROKE_MARGIN` of a
+        stroke at the start, then any the solution violates (re-solved until none is).
         """
+        free, bound = np.flatnonzero(~at_bound), np.flatnonzero(at_bound)
+        lower = np.maximum(lower, -self._step_limit)
+        upper = np.minimum(upper, self._step_limit)
+        t_free = np.zeros((0, 0))  # σ_F = T_F w_F, T_Fᵀ H_FF T_F = I
+        if free.size:
+            factor, info = lapack.dpotrf(h[np.ix_(free, free)], lower=1, clean=1)
+            inverse, info_inverse = lapack.dtrtri(factor, lower=1)
+            if info or info_inverse:
+                raise ValueError(f"the QP's Hessian is not positive definite (LAPACK info {info}, {info_inverse})")
+            t_free = inverse.T
+        q = h.copy()  # the Hessian in w
+        q[np.ix_(free, free)] = np.eye(free.size)
+        coupling = t_free.T @ h[np.ix_(free, bound)]
+        q[np.ix_(free, bound)] = coupling
+        q[np.ix_(bound, free)] = coupling.T
+        linear = g.copy()
+        linear[free] = t_free.T @ g[free]
+        self.cost.evaluator().UpdateCoefficients(q, linear, 0.0, is_convex=True)
+        self.bounds.evaluator().set_bounds(np.where(at_bound, lower, -np.inf), np.where(at_bound, upper, np.inf))
+        free_rows = np.zeros((free.size, h.shape[0]))
+        free_rows[:, free] = t_free
+        self.free_bounds.evaluator().UpdateCoefficients(free_rows, lower[free], upper[free])
+        rows = length_rows.copy()
+        rows[:, free] = length_rows[:, free] @ t_free
+        model = self.model
+        low = np.tile(model.lengths_min, self.knots - 1) - length_offsets
+        high = np.tile(model.lengths_max, self.knots - 1) - length_offsets
+        selected = (low > -_STROKE_MARGIN) | (high < _STROKE_MARGIN)
+        while True:
+            self.state_strokes.evaluator().UpdateCoefficients(rows[selected] / _COMMAND_SCALE,
+                                                              low[selected] / _COMMAND_SCALE,
+                                                              high[selected] / _COMMAND_SCALE)
+            result = self.solver.Solve(self.prog, self._zero, self.options)
+            w = result.get_x_val()  # (the program's only variables are w)
+            lengths = rows @ w
+            violated = ~selected & ((lengths < low - 1e-9) | (lengths > high + 1e-9))
+            if not (result.is_success() and np.any(violated)):
+                w[free] = t_free @ w[free]
+                return w, result
+            selected |= violated
+
+    def iterate(self, x, initial_state, phase0: float, z_ref, air_velocity_B=None, curvature=None):
+        """One SQP iteration from 𝒴̄ = `x`.
+
+        `curvature` is the constraint part of the reduced Hessian ∇²(λᵀd) (in 𝒫) of an earlier iteration
+        to use instead of evaluating it at `x` (None: evaluate it).
+
+        Returns (the new iterate, the defects at `x` scaled by the typical magnitudes of Y, the scaled step
+        max|δ𝒫_i|/s_i, the QP's result, the curvature used).
+        """
+        model, n, np_ = self.model, self.knots, self._np
+        ns, nu = NUM_STATES, NUM_REGULATORS
+        y = x[:ns * n].reshape(n, ns)
+        u = x[ns * n:(ns + nu) * n].reshape(n, nu)
+        lin, evaluations = _linearize(model, y, u, float(x[-1]), phase0, air_velocity_B,
+                                      order=2 if curvature is None else 1)
+        directions, b_inverse = self._directions(lin, initial_state)
+        tracked = directions[:, TRACKED, :]
+        error = y[:, TRACKED] - z_ref
+        gradient_z = 2 * self._weights * error
+        if curvature is None:
+            gradient_y = np.zeros((n, ns))
+            gradient_y[:, TRACKED] = gradient_z
+            multipliers = self._multipliers(lin, b_inverse, gradient_y)
+            hessian = self._lagrangian_hessian(lin, evaluations, directions, multipliers)
+            curvature = hessian[:np_, :np_].copy()
+        else:
+            hessian = np.zeros((np_ + 1, np_ + 1))
+            hessian[:np_, :np_] = curvature
+        root = np.sqrt(2 * self._weights)[None, :, None] * tracked
+        hessian += root.reshape(-1, np_ + 1).T @ root.reshape(-1, np_ + 1) + self._command_hessian
+        gradient = np.einsum("ni,nik->k", gradient_z, tracked)
+        gradient[:nu * n] += 2 * self.config.command_weight * (u - model.lengths_nominal).ravel()
+        # The QP in 𝒫: ½ δ𝒫ᵀ H δ𝒫 + gᵀ δ𝒫 (the offset column enters g) with H made positive definite.
+        s = self._scale
+        p = x[ns * n:]
+        linear = gradient[:np_] + hessian[:np_, np_]
+        at_bound = (p <= self._lower + 1e-6 * s) | (p >= self._upper - 1e-6 * s)
+        h = _convexified(hessian[:np_, :np_] * s[:, None] * s[None, :], at_bound)
+        step, result = self._solve_step(h, linear * s, at_bound, (self._lower - p) / s, (self._upper - p) / s,
+                                        directions[1:, LENGTHS, :np_].reshape(-1, np_) * s,
+                                        (y[1:, LENGTHS] + directions[1:, LENGTHS, np_]).ravel())
+        step = step * s
+        states = y + directions[:, :, np_] + directions[:, :, :np_] @ step
+        x_new = np.concatenate([states.ravel(), p + step])
+        defect = float(np.max(np.abs(lin.defects / _STATE_SCALE)))
+        return x_new, defect, float(np.max(np.abs(step / s))), result, curvature
+
+    # ---- the solve ----
+
+    def solve(self, initial_state, phase0: float, reference, air_velocity_B=None, guess=None,
+              max_iterations: int | None = None) -> CollocationSolution:
+        """Iterates from `guess` (𝒴; the constant guess if None) until the scaled defects and the scaled
+        step are within `config.sqp_defect_tolerance` and `config.sqp_step_tolerance` (then the iterate is
+        a KKT point of the program: `converged`), for at most `max_iterations` (default:
+        `config.sqp_iterations` from a guess, `config.sqp_cold_start_iterations` from the constant guess)
+        or until `config.sqp_time_budget` would be exceeded.
+
+        The solution succeeds when every QP did and the iterate is finite (a real-time iteration: the
+        iterate after the last QP, whose linearised defects vanish, is used). `defect` is the largest scaled
+        defect at the last linearisation, one QP step before the returned iterate.
+        """
+        config = self.config
+        y0 = np.asarray(initial_state, dtype=float)
+        z_ref = np.zeros(NUM_TRACKED)
+        z_ref[:2] = reference
+        if max_iterations is None:
+            max_iterations = config.sqp_iterations if guess is not None else config.sqp_cold_start_iterations
+        x = np.array(self.constant_guess(y0) if guess is None else guess, dtype=float)
+        x[:NUM_STATES] = y0
+        exact = max_iterations if guess is None else config.sqp_exact_hessian_iterations
+        ok, converged, iterations, status, defect, result, curvature = True, False, 0, 0, math.inf, None, None
+        start = time.perf_counter()
+        with self._threads():
+            while iterations < max_iterations:
+                began = time.perf_counter()
+                try:
+                    x_new, defect, step, result, held = self.iterate(x, y0, phase0, z_ref, air_velocity_B,
+                                                                     None if iterations < exact else curvature)
+                    curvature = held
+                except (ValueError, np.linalg.LinAlgError) as e:
+                    _log.warning("collocation SQP: iteration %d failed: %s", iterations + 1, e)
+                    ok = False
+                    break
+                iterations += 1
+                status = _solver_status(result)
+                if not (result.is_success() and np.all(np.isfinite(x_new))):
+                    ok = False
+                    break
+                x = x_new
+                if defect <= config.sqp_defect_tolerance and step <= config.sqp_step_tolerance:
+                    converged = True
+                    break
+                now = time.perf_counter()
+                if config.sqp_time_budget > 0 and now - start + (now - began) > config.sqp_time_budget:
+                    break
+        wall = time.perf_counter() - start
         n, ns, nu = self.knots, NUM_STATES, NUM_REGULATORS
-        y_prev = previous[:ns * n].reshape(n, ns)
-        u_prev = previous[ns * n:(ns + nu) * n].reshape(n, nu)
-        tf = float(previous[-1])
-        times = shift + knot_times(tf, n)
-        y, u = hermite_interpolate(self.model, y_prev, u_prev, tf, phase0_previous, times, air_velocity_B)
-        y[0] = initial_state
-        y[1:, LENGTHS] = np.clip(y[1:, LENGTHS], self.model.lengths_min, self.model.lengths_max)
-        u = np.clip(u, self.model.lengths_min, self.model.lengths_max)
-        tf = float(np.clip(tf, *self.config.horizon_bounds))
-        return np.concatenate([y.ravel(), u.ravel(), [tf]])
+        states, commands, horizon = x[:ns * n].reshape(n, ns), x[ns * n:(ns + nu) * n].reshape(n, nu), float(x[-1])
+        return CollocationSolution(
+            states=states, commands=commands, horizon=horizon, success=ok and iterations > 0, status=status,
+            cost=self.tracking_cost(states, commands, reference), wall_time=wall, iterations=iterations,
+            solver=f"sqp-{self.solver_name}", result=result, defect=defect, converged=converged)
 
 
 def solve_direct_collocation(model: PredictionModel, config: ControllerConfig, initial_state, phase0: float,
@@ -485,12 +1002,14 @@ def solve_direct_collocation(model: PredictionModel, config: ControllerConfig, i
     states = np.array([result.GetSolution(dircol.state(i))[:NUM_STATES] for i in range(n)])
     commands = np.array([result.GetSolution(dircol.input(i)) for i in range(n)])
     horizon = float(sum(result.GetSolution(dircol.time_step(i))[0] for i in range(n - 1)))
-    return CollocationSolution(states, commands, horizon, bool(result.is_success()), _solver_status(result),
-                               float(result.get_optimal_cost()), wall, 0, f"dircol-{name}", result)
+    success = bool(result.is_success())
+    return CollocationSolution(states, commands, horizon, success, _solver_status(result),
+                               float(result.get_optimal_cost()), wall, 0, f"dircol-{name}", result, converged=success)
 
 
 class CollocationController(LeafSystem):
-    """The collocation controller: a periodic discrete update that solves :class:`CollocationProgram`.
+    """The collocation controller: a periodic discrete update that solves the collocation program
+    (:class:`CollocationSQP` by default, :class:`CollocationProgram` with `method: nlp`).
 
     Input ports:
         body_state (6): [roll, pitch, yaw] of R_WB (rad, Drake RollPitchYaw) and ω_B, the body's angular
@@ -503,10 +1022,14 @@ class CollocationController(LeafSystem):
 
     Output ports (both from discrete state, so neither is direct-feedthrough):
         regulator_command (6): Ω, m.
-        solve_statistics (8): see :data:`STATISTICS`.
+        solve_statistics (10): see :data:`STATISTICS`.
 
-    Discrete state groups: the command (6), the warm start 𝒴 of the last successful solve with its crank
-    angle [𝒴, φ0, valid] and the statistics. A Simulator can therefore be reset and a Context cloned.
+    Discrete state groups: the command (6), the warm start 𝒴 with its crank angle [𝒴, φ0, valid] and the
+    statistics. A Simulator can therefore be reset and a Context cloned.
+
+    The warm start is the last solution (SQP: the last iterate, even one whose defects are not yet within
+    tolerance, so that a cold start keeps converging over the next ticks; NLP: the last successful
+    solution), shifted by one period.
     """
 
     def __init__(self, model: PredictionModel, config: ControllerConfig = ControllerConfig()):
@@ -514,7 +1037,7 @@ class CollocationController(LeafSystem):
         config.validate("controller")
         self.model = model
         self.config = config
-        self.program = CollocationProgram(model, config)
+        self.program = (CollocationSQP if config.method == "sqp" else CollocationProgram)(model, config)
         n = config.knots
         self._num_decisions = (NUM_STATES + NUM_REGULATORS) * n + 1
 
@@ -547,30 +1070,32 @@ class CollocationController(LeafSystem):
         warm = context.get_discrete_state(self._warm_index).get_value()
         stats = context.get_discrete_state(self._stats_index).get_value().copy()
         program = self.program
-        guess = None
-        if warm[-1] > 0.5:
-            guess = program.shifted_guess(warm[:self._num_decisions], self.config.period, y0, warm[-2], air)
-        if not np.all(np.isfinite(y0)):
-            solution = None
-        else:
+        solution = None
+        if np.all(np.isfinite(y0)):
+            guess = None
+            if warm[-1] > 0.5:
+                guess = program.shifted_guess(warm[:self._num_decisions], self.config.period, y0, warm[-2], air)
             try:
                 solution = program.solve(y0, phase0, reference, air, guess)
             except (RuntimeError, ValueError) as e:  # a solver that throws is a failure, not a crash
                 _log.warning("collocation controller: solve raised at t = %.4f s: %s", context.get_time(), e)
-                solution = None
-        command = None if solution is None else solution.commands[0]
-        ok = solution is not None and solution.success and np.all(np.isfinite(solution.decision_vector))
-        stats[4] += 1
+        finite = solution is not None and bool(np.all(np.isfinite(solution.decision_vector)))
+        ok = finite and solution.success
+        stats[STATISTICS.index("solves")] += 1
         if ok:
-            discrete_state.get_mutable_vector(self._command_index).SetFromVector(command)
+            discrete_state.get_mutable_vector(self._command_index).SetFromVector(solution.commands[0])
+        else:
+            stats[STATISTICS.index("failures")] += 1
+            _log.warning("collocation controller: solve failed at t = %.4f s (status %s, defect %s); holding the "
+                         "last command", context.get_time(), None if solution is None else solution.status,
+                         None if solution is None else f"{solution.defect:.3g}")
+        if finite and (ok or self.config.method == "sqp"):
             discrete_state.get_mutable_vector(self._warm_index).SetFromVector(
                 np.concatenate([solution.decision_vector, [phase0, 1.0]]))
-        else:
-            stats[5] += 1
-            _log.warning("collocation controller: solve failed at t = %.4f s (status %s); holding the last command",
-                         context.get_time(), None if solution is None else solution.status)
         if solution is not None:
-            stats[0:4] = [solution.wall_time, solution.evaluations, solution.status, solution.cost]
-            stats[6] = solution.horizon
-        stats[7] = 1.0 if ok else 0.0
+            for name, value in (("wall_time", solution.wall_time), ("iterations", solution.iterations),
+                                ("status", solution.status), ("cost", solution.cost), ("horizon", solution.horizon),
+                                ("defect", solution.defect), ("converged", float(solution.converged))):
+                stats[STATISTICS.index(name)] = value
+        stats[STATISTICS.index("success")] = 1.0 if ok else 0.0
         discrete_state.get_mutable_vector(self._stats_index).SetFromVector(stats)

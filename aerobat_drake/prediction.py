@@ -96,15 +96,20 @@ def fourier_basis(phase, harmonics: int) -> np.ndarray:
     return basis
 
 
-def fourier_basis_derivative(phase, harmonics: int) -> np.ndarray:
-    """d b(φ) / dφ, shape (N, 2K+1)."""
+def fourier_bases(phase, harmonics: int, order: int) -> np.ndarray:
+    """b(φ) and its derivatives up to `order` (≤ 2) for each φ in `phase` (rad): shape (order + 1, N, 2K+1)."""
     phase = np.atleast_1d(np.asarray(phase, dtype=float))
     k = np.arange(1, harmonics + 1)
     angles = phase[:, None] * k[None, :]
-    derivative = np.zeros((phase.size, 2 * harmonics + 1))
-    derivative[:, 1::2] = -k * np.sin(angles)
-    derivative[:, 2::2] = k * np.cos(angles)
-    return derivative
+    cos, sin = np.cos(angles), np.sin(angles)
+    bases = np.zeros((order + 1, phase.size, 2 * harmonics + 1))
+    bases[0, :, 0] = 1.0
+    bases[0, :, 1::2], bases[0, :, 2::2] = cos, sin
+    if order >= 1:
+        bases[1, :, 1::2], bases[1, :, 2::2] = -k * sin, k * cos
+    if order >= 2:
+        bases[2, :, 1::2], bases[2, :, 2::2] = -k**2 * cos, -k**2 * sin
+    return bases
 
 
 WING_MONOMIALS = ((1, 1, 0), (1, 0, 1), (0, 1, 1), (2, 1, 0), (1, 2, 0), (2, 0, 1), (1, 0, 2), (0, 2, 1), (0, 1, 2),
@@ -116,28 +121,61 @@ _EXPONENTS = np.zeros((2 * len(WING_MONOMIALS), NUM_REGULATORS), dtype=int)
 for _w in range(2):
     _EXPONENTS[_w * len(WING_MONOMIALS):(_w + 1) * len(WING_MONOMIALS), 3 * _w:3 * _w + 3] = WING_MONOMIALS
 NUM_INTERACTIONS = _EXPONENTS.shape[0]
-# ∂/∂u_j of u^E is E_j · u^(E − e_j): the reduced exponents and their factors, (6, 20, 6) and (6, 20).
-_REDUCED_EXPONENTS = np.maximum(_EXPONENTS[None] - np.eye(NUM_REGULATORS, dtype=int)[:, None, :], 0)
-_REDUCED_FACTORS = _EXPONENTS.T.astype(float)
+# Per-wing tables of the monomials u^E in the three lengths (a, b, c) of one wing and of their first and
+# second derivatives, as flat indices into the table of powers [u_j^e] (j·4 + e) and factors:
+# ∂u^E/∂u_j = E_j u^(E − e_j), ∂²u^E/∂u_j∂u_k = E_j (E_k − δ_jk) u^(E − e_j − e_k); entries with a negative
+# exponent have a zero factor (their exponent is clipped to 0). Rows: the value, 3 slopes, 9 curvatures.
+_WING_E = np.array(WING_MONOMIALS)
+_EYE3 = np.eye(3, dtype=int)
+_TERM_EXPONENTS = np.concatenate([
+    _WING_E[:, None, :],
+    np.maximum(_WING_E[:, None, :] - _EYE3[None], 0),
+    np.maximum(_WING_E[:, None, None, :] - _EYE3[None, :, None] - _EYE3[None, None, :], 0).reshape(-1, 9, 3)],
+    axis=1)  # (10, 13, 3)
+_TERM_INDEX = np.arange(3) * 4 + _TERM_EXPONENTS
+_TERM_FACTORS = np.concatenate([
+    np.ones((len(WING_MONOMIALS), 1)), _WING_E.astype(float),
+    (_WING_E[:, :, None] * (_WING_E[:, None, :] - _EYE3[None])).reshape(-1, 9).astype(float)], axis=1)  # (10, 13)
+_COLUMNS = np.arange(NUM_REGULATORS)
 
 
-def interactions(d, limits=None) -> tuple[np.ndarray, np.ndarray]:
-    """The interaction monomials P(u) for a batch d (N, 6): values (N, 20) and ∂P/∂d (N, 20, 6).
+def interactions(d, limits=None, curvature: bool = False):
+    """The interaction monomials P(u) for a batch d (N, 6): values (N, 20), ∂P/∂d (N, 20, 6) and, if
+    `curvature`, ∂²P/∂d² (N, 20, 6, 6).
 
     u = d̃/s with d̃ = c·tanh(d/c) (c = `limits`, m; no saturation if None): beyond the lengths at which
     they were identified the interactions level off instead of growing as cubics.
     """
     d = np.atleast_2d(d)
+    n = d.shape[0]
     if limits is None:
-        squashed, squash_slope = d, np.ones_like(d)
+        squashed, squash_slope, squash_curvature = d, np.ones_like(d), np.zeros_like(d)
     else:
         th = np.tanh(d / limits)
         squashed, squash_slope = limits * th, 1.0 - th * th
-    u = squashed / INTERACTION_SCALE
-    values = np.prod(u[:, None, :] ** _EXPONENTS[None], axis=2)  # (N, 20)
-    du = _REDUCED_FACTORS * np.prod(u[:, None, None, :] ** _REDUCED_EXPONENTS[None], axis=3)  # (N, 6, 20)
-    slopes = np.swapaxes(du, 1, 2) * (squash_slope / INTERACTION_SCALE)[:, None, :]
-    return values, slopes
+        squash_curvature = -2.0 * th * squash_slope / limits
+    u = (squashed / INTERACTION_SCALE).reshape(n, 2, 3)
+    du = (squash_slope / INTERACTION_SCALE).reshape(n, 2, 3)  # du/dd
+    powers = (u[..., None] ** np.arange(4)).reshape(n, 2, 12)  # u_j^e at j·4 + e
+    rows = 13 if curvature else 4
+    index = _TERM_INDEX[:, :rows]
+    terms = _TERM_FACTORS[:, :rows] * (powers[:, :, index[..., 0]] * powers[:, :, index[..., 1]]
+                                       * powers[:, :, index[..., 2]])  # (N, 2, 10, rows) in u
+    nw = len(WING_MONOMIALS)
+    values = terms[..., 0].reshape(n, 2 * nw)
+    slopes_u = terms[..., 1:4]
+    slopes = np.zeros((n, 2 * nw, NUM_REGULATORS))
+    slopes[:, :nw, :3] = slopes_u[:, 0] * du[:, 0, None, :]
+    slopes[:, nw:, 3:] = slopes_u[:, 1] * du[:, 1, None, :]
+    if not curvature:
+        return values, slopes
+    curv_d = terms[..., 4:].reshape(n, 2, nw, 3, 3) * du[:, :, None, :, None] * du[:, :, None, None, :]
+    curv_d[..., [0, 1, 2], [0, 1, 2]] += slopes_u * (squash_curvature.reshape(n, 2, 3)
+                                                     / INTERACTION_SCALE.reshape(2, 3))[:, :, None, :]
+    curvatures = np.zeros((n, 2 * nw, NUM_REGULATORS, NUM_REGULATORS))
+    curvatures[:, :nw, :3, :3] = curv_d[:, 0]
+    curvatures[:, nw:, 3:, 3:] = curv_d[:, 1]
+    return values, slopes, curvatures
 
 
 def _interactions_generic(d, limits=None) -> np.ndarray:
@@ -211,8 +249,8 @@ class LengthSplines:
         """The number of features."""
         return self.owner.size
 
-    def evaluate(self, d) -> tuple[np.ndarray, np.ndarray]:
-        """(N_j,i(d_j), dN_j,i/dd_j) for a batch d (N, 6): both (N, count)."""
+    def evaluate(self, d, curvature: bool = False):
+        """(N_j,i(d_j), dN_j,i/dd_j) for a batch d (N, 6), and d²N_j,i/dd_j² if `curvature`: each (N, count)."""
         d = np.atleast_2d(d)
         k = np.minimum(np.sum(d[:, :, None] >= self._interior[None], axis=2), self._last_interval)  # interval
         t = d - np.take_along_axis(self._padded_levels, k.T, axis=1).T
@@ -220,7 +258,9 @@ class LengthSplines:
         c = self._coef[self._features[None, :], kf]  # (N, count, 4): cubic, quadratic, linear, constant
         values = ((c[..., 0] * tf + c[..., 1]) * tf + c[..., 2]) * tf + c[..., 3]
         slopes = (3 * c[..., 0] * tf + 2 * c[..., 1]) * tf + c[..., 2]
-        return values, slopes
+        if not curvature:
+            return values, slopes
+        return values, slopes, 6 * c[..., 0] * tf + 2 * c[..., 1]
 
     def evaluate_generic(self, d) -> np.ndarray:
         """N_j,i(d_j) for one d (6) of float or AutoDiffXd (the interval is chosen from the value)."""
@@ -271,10 +311,10 @@ class MomentMap:
         basis = fourier_basis(phase, self.harmonics)
         return (basis @ self._flat).reshape(-1, 3, self.num_features)
 
-    def matrices_derivative(self, phase) -> np.ndarray:
-        """Σ_k b_k'(φ) C_k for each φ: shape (N, 3, num_features)."""
-        basis = fourier_basis_derivative(phase, self.harmonics)
-        return (basis @ self._flat).reshape(-1, 3, self.num_features)
+    def phase_matrices(self, phase, order: int) -> np.ndarray:
+        """Σ_k b_k⁽ʲ⁾(φ) C_k for j = 0..`order` (≤ 2) and each φ: shape (order + 1, N, 3, num_features)."""
+        bases = fourier_bases(phase, self.harmonics, order)
+        return (bases.reshape(-1, bases.shape[2]) @ self._flat).reshape(order + 1, -1, 3, self.num_features)
 
     def features(self, x) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(ψ(x), dN/dd_j, ∂P/∂d) for a batch x (N, 18): (N, num_features), (N, splines.count) and
@@ -424,6 +464,20 @@ class PredictionModel:
         command_jacobian[RATES, :] = wn**2 * np.eye(6)
         command_jacobian.setflags(write=False)
         object.__setattr__(self, "_command_jacobian", command_jacobian)
+        # (ω × Iω)_i = Σ_jk G_ijk ω_j ω_k with G_ijk = Σ_m ε_ijm I_mk. −I⁻¹ ∂(ω × Iω)/∂ω = Σ_k ω_k J_k and
+        # ∇²(−νᵀ ω × Iω) = Σ_i ν_i K_i (ν = I⁻¹ w): J and K as (3, 9) maps of ω and of w.
+        levi_civita = np.zeros((3, 3, 3))
+        for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+            levi_civita[i, j, k], levi_civita[i, k, j] = 1.0, -1.0
+        g = np.einsum("ijm,mk->ijk", levi_civita, inertia)
+        symmetric = g + np.swapaxes(g, 1, 2)  # ∂²(ω × Iω)_i/∂ω_j∂ω_k
+        inverse = np.linalg.inv(inertia)
+        object.__setattr__(self, "_gyro_jacobian",
+                           -np.einsum("ai,ijk->kaj", inverse, symmetric).reshape(3, 9))
+        object.__setattr__(self, "_gyro_hessian", -np.einsum("wi,ijk->wjk", inverse, symmetric).reshape(3, 9))
+        # I⁻¹ C_k: the moment map's coefficients as angular accelerations, flattened as in MomentMap._flat.
+        coefficients = np.einsum("ij,kjf->kif", np.linalg.inv(inertia), self.moment_map.coefficients)
+        object.__setattr__(self, "_accel_flat", coefficients.reshape(coefficients.shape[0], -1))
         owner = self.moment_map.splines.owner
         object.__setattr__(self, "_spline_owner", (owner[:, None] == np.arange(6)[None, :]).astype(float))
         object.__setattr__(self, "lengths_nominal", np.asarray(self.lengths_nominal, dtype=float).reshape(6))
@@ -440,18 +494,9 @@ class PredictionModel:
 
     # ---- batched float evaluation (the controller's hot loop) ----
 
-    def _moment_inputs(self, y: np.ndarray, air_velocity_B: np.ndarray) -> np.ndarray:
-        n = y.shape[0]
-        x = np.empty((n, NUM_MOMENT_INPUTS))
-        x[:, 0:6] = y[:, LENGTHS] - self.lengths_nominal
-        x[:, 6:12] = y[:, RATES]
-        x[:, 12:15] = y[:, OMEGA]
-        x[:, 15:18] = air_velocity_B - self.air_velocity_nominal
-        return x
-
     def derivatives(self, y, command, phase, air_velocity_B=None) -> np.ndarray:
         """F for a batch: y (N, 17), command Ω (N, 6) m, phase (N,) rad, air_velocity_B (3,) m/s → (N, 17)."""
-        return self.derivatives_and_jacobians(y, command, phase, air_velocity_B, jacobians=False)[0]
+        return self.evaluate(y, command, phase, air_velocity_B, order=0).f
 
     def derivatives_and_jacobians(self, y, command, phase, air_velocity_B=None, jacobians: bool = True):
         """F and its partial derivatives for a batch of points.
@@ -460,60 +505,78 @@ class PredictionModel:
             (F, F_Y, F_Ω, F_φ): (N, 17), (N, 17, 17), (17, 6) (constant), (N, 17); the last three are None
             when `jacobians` is False.
         """
+        e = self.evaluate(y, command, phase, air_velocity_B, order=1 if jacobians else 0)
+        return e.f, e.fy, e.fu, e.fphi
+
+    def weighted_hessians(self, y, command, phase, weights, air_velocity_B=None) -> np.ndarray:
+        """∇²(wᵀF) with respect to [Y, φ] at each point of a batch, for weights w (N, 17): (N, 18, 18)
+        (see :meth:`ModelEvaluation.weighted_hessians`)."""
+        return self.evaluate(y, command, phase, air_velocity_B, order=2).weighted_hessians(weights)
+
+    def evaluate(self, y, command, phase, air_velocity_B=None, order: int = 1) -> "ModelEvaluation":
+        """F at a batch of points, with its first derivatives if `order` ≥ 1 and what its second derivatives
+        need if `order` = 2: y (N, 17), command Ω (N, 6) m, phase (N,) rad, air_velocity_B (3,) m/s."""
         y = np.atleast_2d(np.asarray(y, dtype=float))
         command = np.atleast_2d(np.asarray(command, dtype=float))
         phase = np.atleast_1d(np.asarray(phase, dtype=float))
         v = self.air_velocity_nominal if air_velocity_B is None else np.asarray(air_velocity_B, dtype=float)
         n = y.shape[0]
         wn, zeta = self.natural_frequency, self.damping_ratio
-        roll, pitch = y[:, ROLL], y[:, PITCH]
         w = y[:, OMEGA]
-        sr, cr, tp = np.sin(roll), np.cos(roll), np.tan(pitch)
+        (sr, sp), (cr, cp) = np.sin(y[:, ROLL:PITCH + 1]).T, np.cos(y[:, ROLL:PITCH + 1]).T
+        tp = sp / cp
         a = sr * w[:, 1] + cr * w[:, 2]
+        b = cr * w[:, 1] - sr * w[:, 2]
+        d = y[:, LENGTHS] - self.lengths_nominal
+        splines = self.moment_map.splines
+        spline_terms = splines.evaluate(d, order == 2)
+        interaction_terms = interactions(d, splines.interaction_limits, order == 2)
+        psi = np.empty((n, self.moment_map.num_features))
+        psi[:, 0] = 1.0
+        nl = splines.count
+        r0 = 1 + nl + NUM_INTERACTIONS
+        psi[:, 1:1 + nl] = spline_terms[0]
+        psi[:, 1 + nl:r0] = interaction_terms[0]
+        psi[:, r0:r0 + 6] = y[:, RATES]
+        psi[:, r0 + 6:r0 + 9] = w
+        psi[:, r0 + 9:r0 + 12] = v - self.air_velocity_nominal
+        # I⁻¹ Σ_k b_k⁽ʲ⁾(φ) C_k: the angular acceleration map and its phase derivatives, (order + 1, N, 3, F).
+        bases = fourier_bases(phase, self.moment_map.harmonics, order)
+        matrices = (bases.reshape(-1, bases.shape[2]) @ self._accel_flat).reshape(order + 1, n, 3, -1)
+        # −I⁻¹ ∂(ω × Iω)/∂ω, linear in ω; −I⁻¹ ω × Iω is half of it times ω (a quadratic form).
+        gyro_jacobian = (w @ self._gyro_jacobian).reshape(n, 3, 3)
 
         f = np.empty((n, NUM_STATES))
         f[:, LENGTHS] = y[:, RATES]
         f[:, RATES] = wn**2 * (command - y[:, LENGTHS]) - 2 * zeta * wn * y[:, RATES]
         f[:, ROLL] = w[:, 0] + tp * a
-        f[:, PITCH] = cr * w[:, 1] - sr * w[:, 2]
-        x = self._moment_inputs(y, v)
-        m = self.moment_map.matrices(phase)
-        psi, slopes, product_slopes = self.moment_map.features(x)
-        moment = np.einsum("nij,nj->ni", m, psi)
-        iw = w @ self.inertia
-        gyro = np.column_stack([w[:, 1] * iw[:, 2] - w[:, 2] * iw[:, 1], w[:, 2] * iw[:, 0] - w[:, 0] * iw[:, 2],
-                                w[:, 0] * iw[:, 1] - w[:, 1] * iw[:, 0]])
-        f[:, OMEGA] = (moment - gyro) @ self._inertia_inverse.T
-        if not jacobians:
-            return f, None, None, None
-
+        f[:, PITCH] = b
+        f[:, OMEGA] = (matrices[0] @ psi[:, :, None] + 0.5 * gyro_jacobian @ w[:, :, None])[:, :, 0]
+        evaluation = ModelEvaluation(self, f, y, phase, psi, matrices, spline_terms, interaction_terms,
+                                     (sr, cr, tp, 1.0 / cp**2, a, b))
+        if order == 0:
+            return evaluation
         fy = np.repeat(self._constant_jacobian[None], n, axis=0)
-        b = cr * w[:, 1] - sr * w[:, 2]
         fy[:, ROLL, ROLL] = tp * b
-        fy[:, ROLL, PITCH] = a / np.cos(pitch) ** 2
+        fy[:, ROLL, PITCH] = a / cp**2
         fy[:, ROLL, 15] = tp * sr
         fy[:, ROLL, 16] = tp * cr
         fy[:, PITCH, ROLL] = -a
         fy[:, PITCH, 15] = cr
         fy[:, PITCH, 16] = -sr
-        # d(ω × Iω)/dω = [ω]× I − [Iω]×
-        d_gyro = _skew(w) @ self.inertia - _skew(iw)
-        nl = self.moment_map.splines.count
-        r0 = 1 + nl + NUM_INTERACTIONS
-        # ∂M/∂[d, L̇, ω]: the splines' slopes summed per regulator, the interactions, the linear gains.
-        gain = np.empty((n, 3, 15))
-        gain[:, :, 0:6] = ((m[:, :, 1:1 + nl] * slopes[:, None, :]) @ self._spline_owner
-                           + m[:, :, 1 + nl:r0] @ product_slopes)
-        gain[:, :, 6:12] = m[:, :, r0:r0 + 6]
-        gain[:, :, 12:15] = m[:, :, r0 + 6:r0 + 9] - d_gyro
-        gain = self._inertia_inverse @ gain
-        fy[:, OMEGA, 0:12] = gain[:, :, 0:12]
-        fy[:, OMEGA, OMEGA] = gain[:, :, 12:15]
-
-        dm = self.moment_map.matrices_derivative(phase)
+        # ∂ω̇/∂[d, L̇, ω]: the splines' slopes summed per regulator, the interactions, the linear gains, and
+        # the gyroscopic term.
+        m = matrices[0]
+        fy[:, OMEGA, LENGTHS] = ((m[:, :, 1:1 + nl] * spline_terms[1][:, None, :]) @ self._spline_owner
+                                 + m[:, :, 1 + nl:r0] @ interaction_terms[1])
+        fy[:, OMEGA, RATES] = m[:, :, r0:r0 + 6]
+        fy[:, OMEGA, OMEGA] = m[:, :, r0 + 6:r0 + 9] + gyro_jacobian
+        evaluation.fy = fy
+        evaluation.fu = self._command_jacobian
         fphi = np.zeros((n, NUM_STATES))
-        fphi[:, OMEGA] = np.einsum("nij,nj->ni", dm, psi) @ self._inertia_inverse.T
-        return f, fy, self._command_jacobian, fphi
+        fphi[:, OMEGA] = (matrices[1] @ psi[:, :, None])[:, :, 0]
+        evaluation.fphi = fphi
+        return evaluation
 
     # ---- any scalar type (the DirectCollocation reference, symbolic checks) ----
 
@@ -611,13 +674,57 @@ class PredictionModel:
             raise ValueError(f"{path}: malformed prediction model: {e}") from e
 
 
-def _skew(w: np.ndarray) -> np.ndarray:
-    """[w]× for a batch (N, 3) → (N, 3, 3)."""
-    s = np.zeros(w.shape[:-1] + (3, 3))
-    s[..., 0, 1], s[..., 0, 2] = -w[..., 2], w[..., 1]
-    s[..., 1, 0], s[..., 1, 2] = w[..., 2], -w[..., 0]
-    s[..., 2, 0], s[..., 2, 1] = -w[..., 1], w[..., 0]
-    return s
+class ModelEvaluation:
+    """F(Y, Ω, φ) at a batch of N points (:meth:`PredictionModel.evaluate`): `f` (N, 17) and, if evaluated
+    with order ≥ 1, `fy` (N, 17, 17), `fu` (17, 6) and `fphi` (N, 17); with order 2, the weighted Hessians."""
+
+    def __init__(self, model, f, y, phase, psi, matrices, spline_terms, interaction_terms, trig):
+        self.model, self.f, self.y, self.phase, self.psi = model, f, y, phase, psi
+        self.fy = self.fu = self.fphi = None
+        self._matrices, self._splines, self._interactions, self._trig = matrices, spline_terms, interaction_terms, trig
+
+    def weighted_hessians(self, weights) -> np.ndarray:
+        """∇²(wᵀF) with respect to [Y, φ] at each point, for weights w (N, 17): (N, 18, 18).
+
+        F is linear in Ω, so these are all of its second derivatives. Used for the Hessian of the
+        collocation program's Lagrangian (the weights are then multipliers of the defects).
+        """
+        if self._matrices.shape[0] < 3:
+            raise ValueError("weighted_hessians needs an evaluation of order 2")
+        model = self.model
+        weights = np.atleast_2d(np.asarray(weights, dtype=float))
+        n = self.f.shape[0]
+        sr, cr, tp, sec2, a, b = self._trig
+        mr, mp = weights[:, ROLL], weights[:, PITCH]
+        hessian = np.zeros((n, NUM_STATES + 1, NUM_STATES + 1))
+        # ṙ = ωx + tan p (sin r ωy + cos r ωz), ṗ = cos r ωy − sin r ωz.
+        upper = ((ROLL, ROLL, -mr * tp * a - mp * b), (ROLL, PITCH, mr * b * sec2),
+                 (ROLL, 15, mr * tp * cr - mp * sr), (ROLL, 16, -mr * tp * sr - mp * cr),
+                 (PITCH, PITCH, 2 * mr * a * sec2 * tp), (PITCH, 15, mr * sr * sec2), (PITCH, 16, mr * cr * sec2))
+        # ω̇ = I⁻¹M(φ, x) − I⁻¹(ω × Iω): w_ωᵀ I⁻¹ M = aᵀψ with a = (I⁻¹M)ᵀ w_ω; the gyroscopic term's
+        # Hessian is linear in w_ω (PredictionModel._gyro_hessian).
+        a0, a1, a2 = np.einsum("ni,knif->knf", weights[:, OMEGA], self._matrices)
+        spline_slopes, spline_curvatures = self._splines[1], self._splines[2]
+        product_slopes, product_curvatures = self._interactions[1], self._interactions[2]
+        nl = model.moment_map.splines.count
+        r0 = 1 + nl + NUM_INTERACTIONS
+        owner = model._spline_owner
+        lengths = np.einsum("nm,nmjl->njl", a0[:, 1 + nl:r0], product_curvatures)
+        lengths[:, _COLUMNS, _COLUMNS] += (a0[:, 1:1 + nl] * spline_curvatures) @ owner
+        hessian[:, LENGTHS, LENGTHS] = lengths
+        phi = NUM_STATES
+        hessian[:, phi, phi] = np.einsum("nf,nf->n", a2, self.psi)
+        hessian[:, phi, LENGTHS] = ((a1[:, 1:1 + nl] * spline_slopes) @ owner
+                                    + np.einsum("nm,nmj->nj", a1[:, 1 + nl:r0], product_slopes))
+        hessian[:, phi, RATES] = a1[:, r0:r0 + 6]
+        hessian[:, phi, OMEGA] = a1[:, r0 + 6:r0 + 9]
+        hessian[:, :phi, phi] = hessian[:, phi, :phi]
+        hessian[:, OMEGA, OMEGA] = (weights[:, OMEGA] @ model._gyro_hessian).reshape(n, 3, 3)
+        for i, j, value in upper:
+            hessian[:, i, j] += value
+            if i != j:
+                hessian[:, j, i] += value
+        return hessian
 
 
 @TemplateSystem.define("PredictionSystem_")

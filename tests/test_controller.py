@@ -20,7 +20,9 @@ from aerobat_drake.controller import (
     STATISTICS,
     CollocationController,
     CollocationProgram,
+    CollocationSQP,
     ControllerConfig,
+    _linearize,
     hermite_interpolate,
     hermite_simpson_defects,
     knot_times,
@@ -135,6 +137,64 @@ def test_defect_jacobian_matches_central_differences(model):
     np.testing.assert_allclose(jac, numeric, rtol=1e-5, atol=1e-6 * np.abs(jac).max())
 
 
+def _random_knots(model, seed=0):
+    rng = np.random.default_rng(seed)
+    y = np.tile(_state(0.1, -0.1, (0.5, -0.3, 0.2)), (5, 1)) + 1e-2 * rng.normal(size=(5, NUM_STATES)) * np.r_[
+        [1e-3] * 6, [1.0] * 6, [1.0] * 5]
+    u = LENGTHS_NOMINAL + 5e-4 * rng.normal(size=(5, 6))
+    return y, u
+
+
+def _condensed_directions(program, y, u, horizon, phase0, initial_state):
+    """The SQP's directions as full 𝒴 columns (116, 32): δ𝒫 unit columns, then the offset column."""
+    lin, evaluations = _linearize(program.model, y, u, horizon, phase0, None, order=2)
+    directions, b_inverse = program._directions(lin, initial_state)
+    k = directions.shape[2]
+    full = np.zeros((5 * 23 + 1, k))
+    full[:85] = directions.reshape(85, k)
+    full[85:115] = program._du.reshape(30, k)
+    full[115] = program._dt
+    return lin, evaluations, directions, full
+
+
+def test_condensed_directions_satisfy_the_linearised_defects(model):
+    """δY = D [δ𝒫; 1] with δY_1 = Y_1,measured − Ȳ_1 makes d(𝒴̄) + ∂d/∂𝒴 δ𝒴 vanish for every δ𝒫."""
+    program = CollocationSQP(model, ControllerConfig())
+    y, u = _random_knots(model)
+    initial_state = y[0] + 1e-3 * np.r_[[1e-3] * 6, [1.0] * 11]
+    lin, _, _, full = _condensed_directions(program, y, u, 0.035, 0.7, initial_state)
+    _, jac = hermite_simpson_defects(model, y, u, 0.035, 0.7, jacobian=True)
+    np.testing.assert_allclose(jac @ full[:, :-1], 0.0, atol=1e-9 * np.abs(jac).max())
+    np.testing.assert_allclose(jac @ full[:, -1], -lin.defects.ravel(), atol=1e-9 * np.abs(lin.defects).max())
+    np.testing.assert_array_equal(full[:17, -1], initial_state - y[0])
+    assert np.abs(lin.defects).max() > 1e-3  # the offset column really corrects something
+
+
+def test_lagrangian_hessian_matches_second_differences_of_the_defects(model):
+    """∇²(λᵀd) along the condensed directions (through the knots, the midpoint states Y_c and the crank
+    phases of t_f) against central second differences of λᵀd(𝒴) computed from the defects alone."""
+    program = CollocationSQP(model, ControllerConfig())
+    y, u = _random_knots(model, 1)
+    horizon, phase0 = 0.033, 0.7
+    lin, evaluations, directions, full = _condensed_directions(program, y, u, horizon, phase0, y[0] + 1e-4)
+    multipliers = np.random.default_rng(2).normal(size=(4, NUM_STATES))
+    hessian = program._lagrangian_hessian(lin, evaluations, directions, multipliers)
+    x = np.concatenate([y.ravel(), u.ravel(), [horizon]])
+    scale = np.r_[np.tile(np.r_[[1e-3] * 6, [0.1] * 6, [0.1, 0.1], [1.0] * 3], 5), [1e-3] * 30, [1e-2]]
+
+    def lagrangian(z):
+        return float(np.sum(multipliers * hermite_simpson_defects(model, z[:85].reshape(5, 17),
+                                                                  z[85:115].reshape(5, 6), z[115], phase0)))
+
+    pairs = [(i, j) for i in range(0, 32, 3) for j in range(i, 32, 4)] + [(30, 30), (30, 31), (31, 31), (5, 30)]
+    for i, j in pairs:
+        a, b = full[:, i], full[:, j]
+        ca, cb = 1e-4 / np.abs(a / scale).max(), 1e-4 / np.abs(b / scale).max()
+        numeric = (lagrangian(x + ca * a + cb * b) - lagrangian(x + ca * a - cb * b)
+                   - lagrangian(x - ca * a + cb * b) + lagrangian(x - ca * a - cb * b)) / (4 * ca * cb)
+        assert hessian[i, j] == pytest.approx(numeric, rel=1e-4, abs=1e-5 * np.abs(hessian).max()), (i, j)
+
+
 # ---------------------------------------------------------------- the program
 
 def test_the_program_has_five_knots_a_free_horizon_and_the_regulator_strokes(model):
@@ -158,9 +218,35 @@ def test_the_program_has_five_knots_a_free_horizon_and_the_regulator_strokes(mod
     assert config.horizon_bounds[0] - 1e-9 <= solution.horizon <= config.horizon_bounds[1] + 1e-9
 
 
-def test_stroke_constraints_become_active_when_the_reference_asks_for_too_much_roll(model):
+def _program(model, config, method, solver=None):
+    return (CollocationSQP if method == "sqp" else CollocationProgram)(model, config, solver)
+
+
+def test_the_sqp_solves_for_the_commands_and_a_free_horizon_within_their_bounds(model):
+    config = ControllerConfig()
+    program = CollocationSQP(model, config)
+    assert program.knots == 5 and program.prog.num_vars() == 5 * 6 + 1 == program.step.size
+    assert {b.evaluator().get_description() for b in (program.bounds, program.free_bounds, program.state_strokes)} \
+        >= {"regulator_length_strokes (linearised)"}
+    y0 = _state(0.1)
+    guess = program.constant_guess(y0)
+    solution = program.solve(y0, 0.2, [0.1, PITCH_REF], guess=guess, max_iterations=40)
+    assert solution.success and solution.converged and solution.defect < 1e-6
+    np.testing.assert_array_equal(solution.states[0], y0)
+    lower, upper = config.horizon_bounds
+    assert lower - 1e-12 <= solution.horizon <= upper + 1e-12 and abs(solution.horizon - guess[-1]) > 1e-3
+    assert np.all(solution.commands >= model.lengths_min - 1e-12) and np.all(solution.commands <= model.lengths_max + 1e-12)
+    assert np.all(solution.states[1:, :6] >= model.lengths_min - 1e-9)
+    assert np.all(solution.states[1:, :6] <= model.lengths_max + 1e-9)
+    # Its defects really vanish (an independent evaluation of the Hermite–Simpson constraint).
+    np.testing.assert_allclose(hermite_simpson_defects(model, solution.states, solution.commands, solution.horizon, 0.2),
+                               0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", ["nlp", "sqp"])
+def test_stroke_constraints_become_active_when_the_reference_asks_for_too_much_roll(model, method):
     """Roll needs the wings to differ: an extreme roll request drives left and right to opposite bounds."""
-    program = CollocationProgram(model, ControllerConfig())
+    program = _program(model, ControllerConfig(), method)
     lower, upper = model.lengths_min, model.lengths_max
 
     def opposite_bounds(solution):
@@ -178,17 +264,19 @@ def test_stroke_constraints_become_active_when_the_reference_asks_for_too_much_r
     assert opposite_bounds(modest) == 0
     assert opposite_bounds(extreme) >= 2
     assert differential(extreme) > 3 * differential(modest)
-    duals = extreme.result.GetDualSolution(program.command_strokes)
-    assert np.count_nonzero(np.abs(duals) > 1e-9) >= 2
+    if method == "nlp":
+        duals = extreme.result.GetDualSolution(program.command_strokes)
+        assert np.count_nonzero(np.abs(duals) > 1e-9) >= 2
     assert extreme.states[-1, 12] < math.radians(80.0)
 
 
-def test_snopt_and_ipopt_reach_the_same_optimum(model):
+@pytest.mark.parametrize("method", ["nlp", "sqp"])
+def test_snopt_and_ipopt_reach_the_same_optimum(model, method):
     config = _tight(ControllerConfig())
     y0 = _state(0.1, PITCH_REF, (0.2, 0.1, 0.0))
     reference = [math.radians(15.0), PITCH_REF]
-    snopt = CollocationProgram(model, config, "snopt").solve(y0, 1.0, reference)
-    ipopt = CollocationProgram(model, config, "ipopt").solve(y0, 1.0, reference)
+    snopt = _program(model, config, method, "snopt").solve(y0, 1.0, reference)
+    ipopt = _program(model, config, method, "ipopt").solve(y0, 1.0, reference)
     assert snopt.success and ipopt.success
     assert ipopt.cost == pytest.approx(snopt.cost, rel=1e-5)
     assert ipopt.horizon == pytest.approx(snopt.horizon, abs=1e-6)
@@ -207,6 +295,27 @@ def test_hand_built_program_agrees_with_drakes_direct_collocation(model):
     assert dircol.horizon == pytest.approx(hand.horizon, abs=1e-6)
     np.testing.assert_allclose(dircol.commands, hand.commands, atol=2e-6)
     np.testing.assert_allclose(dircol.states, hand.states, atol=1e-5)
+
+
+@pytest.mark.parametrize("which", ["fixture", "identified"])
+def test_the_converged_sqp_iterate_is_the_nonlinear_programs_optimum(model, which):
+    """A KKT point: iterated to convergence from the constant guess, the SQP lands on the optimum that
+    SNOPT finds on the nonlinear program itself and that Drake's DirectCollocation finds."""
+    model = model if which == "fixture" else PredictionModel.load()
+    config = _tight(ControllerConfig())
+    y0 = _state(0.05, PITCH_REF, (0.3, -0.2, 0.1))
+    reference = [math.radians(15.0), PITCH_REF]
+    sqp = CollocationSQP(model, config).solve(y0, 0.3, reference, max_iterations=60)
+    nlp = CollocationProgram(model, config).solve(y0, 0.3, reference)
+    dircol = solve_direct_collocation(model, config, y0, 0.3, reference)
+    print(f"{which}: SQP {sqp.iterations} iterations, defect {sqp.defect:.1e}; cost SQP {sqp.cost:.10g}, NLP "
+          f"{nlp.cost:.10g}, DirectCollocation {dircol.cost:.10g}")
+    assert sqp.converged and nlp.success and dircol.success
+    for other in (nlp, dircol):
+        assert sqp.cost == pytest.approx(other.cost, rel=1e-6)
+        assert sqp.horizon == pytest.approx(other.horizon, abs=1e-6)
+        np.testing.assert_allclose(sqp.commands, other.commands, atol=2e-6)
+        np.testing.assert_allclose(sqp.states, other.states, atol=1e-5)
 
 
 # ---------------------------------------------------------------- the LeafSystem

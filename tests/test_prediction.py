@@ -262,6 +262,33 @@ def test_analytic_jacobians_match_central_differences():
         np.testing.assert_allclose(fphi[k], num_phi, rtol=1e-5, atol=1e-6 * np.abs(fphi[k]).max())
 
 
+def test_weighted_hessians_match_central_differences_of_the_jacobians():
+    """∇²(wᵀF) over [Y, φ] (the SQP's second derivatives: splines, interactions, Fourier phase terms,
+    the roll/pitch kinematics and the gyroscopic term) against differences of the analytic first
+    derivatives, which test_analytic_jacobians_match_central_differences checks against F itself."""
+    model = _random_model(6)
+    y, command, phase = _random_points(4, 6)
+    v = np.array([1.8, 0.1, -0.2])
+    weights = np.random.default_rng(7).normal(size=(4, NUM_STATES))
+    hessians = model.weighted_hessians(y, command, phase, weights, v)
+    assert hessians.shape == (4, NUM_STATES + 1, NUM_STATES + 1)
+    for k in range(4):
+        def gradient(z):
+            _, fy, _, fphi = model.derivatives_and_jacobians(z[None, :NUM_STATES], command[k][None], [z[NUM_STATES]], v)
+            return np.concatenate([weights[k] @ fy[0], [weights[k] @ fphi[0]]])
+
+        z = np.concatenate([y[k], [phase[k]]])
+        steps = 1e-6 * np.maximum(np.r_[[1e-3] * 6, [1e-2] * 6, [1.0] * 6], np.abs(z))
+        numeric = np.column_stack([(gradient(z + h * e) - gradient(z - h * e)) / (2 * h)
+                                   for h, e in zip(steps, np.eye(NUM_STATES + 1))])
+        np.testing.assert_allclose(hessians[k], numeric, rtol=1e-6, atol=1e-7 * np.abs(numeric).max())
+        np.testing.assert_allclose(hessians[k], hessians[k].T, rtol=0, atol=1e-9 * np.abs(numeric).max())
+    # The interaction monomials and the gyroscopic term do contribute (not all-zero blocks).
+    assert np.abs(hessians[:, 0:3, 0:3] - np.diagonal(hessians[:, 0:3, 0:3], axis1=1, axis2=2)[:, :, None]
+                  * np.eye(3)).max() > 0
+    assert np.abs(hessians[:, 14:17, 14:17]).max() > 0
+
+
 def test_generic_autodiff_and_symbolic_paths_agree_with_the_batched_one():
     model = _random_model(4)
     y, command, phase = _random_points(3, 4)
