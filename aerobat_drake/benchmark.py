@@ -134,41 +134,60 @@ def aero_simulation_overhead(duration: float = 0.2) -> dict:
     return result
 
 
-def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=None) -> dict:
-    """Collocation-controller solve times on one sequence of problems (ms): p50, p95, p99, max and the
-    mean evaluation count for the hand-built program with SNOPT (the closed loop that makes the
-    sequence: a 15° roll step at 0.05 s on the identified prediction model, 200 Hz, warm-started from
-    the shifted previous solution), the same problems with IPOPT, and Drake's DirectCollocation with
-    SNOPT on every `dircol_every`-th problem (same initial guesses), and each one's failures."""
+def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=None, ipopt_every: int = 4,
+                           nlp_ipopt_every: int = 10) -> dict:
+    """Collocation-controller solve times on one recorded sequence of problems (ms) and the agreement of
+    the real-time solution with the nonlinear program's optimum.
+
+    The sequence: the default controller (`CollocationSQP`, SNOPT) closing the loop on the identified
+    prediction model (integrated with its command held for each 5 ms period) through a 15° roll step at
+    0.05 s; each tick's problem is recorded with its warm start (the shifted previous solution). On the
+    same warm problems (the first tick, a cold start, is reported apart): "snopt" is that controller's
+    solve, "ipopt" the SQP with IPOPT (every `ipopt_every`-th problem), "nlp_snopt" and "nlp_ipopt" the
+    nonlinear program solved by SNOPT (every problem) and IPOPT (every `nlp_ipopt_every`-th),
+    "dircol" Drake's DirectCollocation with SNOPT (every `dircol_every`-th) from the same guess.
+
+    Returns, per method, `{prefix}_{p50,p95,p99,max}_ms`, `_solves`, `_failures`, `_mean_iterations`;
+    `snopt_update_{p50,p99}_ms` (warm start and solve: the controller's whole update), `snopt_cold_start_ms`;
+    the agreement of the SQP with `nlp_snopt` on each problem (`agreement_cost_rel_*`: |ΔJ|/J,
+    `agreement_command_um_*`: max |ΔΩ_1|, `agreement_horizon_ms_max`, `agreement_sqp_cost_not_above`:
+    the fraction of problems where the SQP's J ≤ the NLP's J (1 + 1e-6)) and with DirectCollocation
+    (`dircol_agreement_*`); `speedup_vs_dircol_{p50,p99}` and `speedup_vs_nlp_p50`.
+    """
     import math
 
     import numpy as np
     from scipy.integrate import solve_ivp
 
-    from aerobat_drake.controller import CollocationProgram, CollocationSolution, ControllerConfig, solve_direct_collocation
+    from aerobat_drake.controller import (CollocationProgram, CollocationSolution, CollocationSQP, ControllerConfig,
+                                          solve_direct_collocation)
     from aerobat_drake.prediction import DEFAULT_MODEL_FILE, NUM_REGULATORS, NUM_STATES, PredictionModel
 
     model = PredictionModel.load(model_file or DEFAULT_MODEL_FILE)
     config = ControllerConfig()
     n = config.knots
-    snopt = CollocationProgram(model, config, "snopt")
+    sqp = CollocationSQP(model, config, "snopt")
     y = np.concatenate([model.lengths_nominal, np.zeros(6), [0.0, math.radians(-10.0)], np.zeros(3)])
     phase = model.crank_angle_initial
     command, previous, previous_phase = model.lengths_nominal.copy(), None, None
-    problems, snopt_times, snopt_evals, failures = [], [], [], 0
+    problems, sqp_solutions, updates, cold_start = [], [], [], math.nan
     for k in range(ticks):
         t = k * config.period
         reference = np.radians([15.0 if t >= 0.05 else 0.0, -10.0])
-        guess = (snopt.constant_guess(y) if previous is None
-                 else snopt.shifted_guess(previous, config.period, y, previous_phase))
-        problems.append((y.copy(), phase, reference, guess))
-        solution = snopt.solve(y, phase, reference, guess=guess)
-        snopt_times.append(solution.wall_time)
-        snopt_evals.append(solution.evaluations)
-        if solution.success:
-            command, previous, previous_phase = solution.commands[0], solution.decision_vector, phase
+        start = time.perf_counter()
+        guess = None if previous is None else sqp.shifted_guess(previous, config.period, y, previous_phase)
+        solution = sqp.solve(y, phase, reference, guess=guess)
+        update = time.perf_counter() - start
+        if guess is None:
+            cold_start = solution.wall_time
         else:
-            failures += 1
+            problems.append((y.copy(), phase, reference, guess))
+            sqp_solutions.append(solution)
+            updates.append(update)
+        if solution.success:
+            command = solution.commands[0]
+        if np.all(np.isfinite(solution.decision_vector)):
+            previous, previous_phase = solution.decision_vector, phase
 
         def rhs(_, s, u=command):
             return np.append(model.derivatives(s[None, :NUM_STATES], u[None], [s[NUM_STATES]])[0], model.phase_rate)
@@ -176,36 +195,56 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
         end = solve_ivp(rhs, (0.0, config.period), np.append(y, phase), rtol=1e-8, atol=1e-10).y[:, -1]
         y, phase = end[:NUM_STATES], end[NUM_STATES]
 
-    ipopt = CollocationProgram(model, config, "ipopt")
-    ipopt_times, ipopt_evals, ipopt_failures = [], [], 0
-    for y0, phase0, reference, guess in problems:
-        solution = ipopt.solve(y0, phase0, reference, guess=guess)
-        ipopt_times.append(solution.wall_time)
-        ipopt_evals.append(solution.evaluations)
-        ipopt_failures += not solution.success
-    dircol_times, dircol_failures = [], 0
-    for y0, phase0, reference, guess in problems[::dircol_every]:
-        states = guess[:NUM_STATES * n].reshape(n, NUM_STATES)
-        commands = guess[NUM_STATES * n:(NUM_STATES + NUM_REGULATORS) * n].reshape(n, NUM_REGULATORS)
-        start = CollocationSolution(states, commands, float(guess[-1]), True, 0, 0.0, 0.0, 0, "guess")
-        solution = solve_direct_collocation(model, config, y0, phase0, reference, guess=start)
-        dircol_times.append(solution.wall_time)
-        dircol_failures += not solution.success
+    def solve_all(program, every):
+        return {i: program.solve(y0, phase0, reference, guess=guess)
+                for i, (y0, phase0, reference, guess) in enumerate(problems) if i % every == 0}
 
-    def summary(prefix, times, evals=None):
-        ms = 1e3 * np.asarray(times)
-        out = {f"{prefix}_p50_ms": float(np.percentile(ms, 50)), f"{prefix}_p95_ms": float(np.percentile(ms, 95)),
-               f"{prefix}_p99_ms": float(np.percentile(ms, 99)), f"{prefix}_max_ms": float(ms.max()),
-               f"{prefix}_solves": len(ms)}
-        if evals is not None:
-            out[f"{prefix}_mean_evaluations"] = float(np.mean(evals))
-        return out
+    ipopt = solve_all(CollocationSQP(model, config, "ipopt"), ipopt_every)
+    nlp_snopt = solve_all(CollocationProgram(model, config, "snopt"), 1)
+    nlp_ipopt = solve_all(CollocationProgram(model, config, "ipopt"), nlp_ipopt_every)
+    dircol = {}
+    for i, (y0, phase0, reference, guess) in enumerate(problems):
+        if i % dircol_every == 0:
+            states = guess[:NUM_STATES * n].reshape(n, NUM_STATES)
+            commands = guess[NUM_STATES * n:(NUM_STATES + NUM_REGULATORS) * n].reshape(n, NUM_REGULATORS)
+            start = CollocationSolution(states, commands, float(guess[-1]), True, 0, 0.0, 0.0, 0, "guess")
+            dircol[i] = solve_direct_collocation(model, config, y0, phase0, reference, guess=start)
 
-    result = {"controller_final_roll_deg": float(np.degrees(y[12])), "snopt_failures": failures,
-              "ipopt_failures": ipopt_failures, "dircol_failures": dircol_failures}
-    result.update(summary("snopt", snopt_times, snopt_evals))
-    result.update(summary("ipopt", ipopt_times, ipopt_evals))
-    result.update(summary("dircol", dircol_times))
+    def summary(prefix, solutions):
+        ms = 1e3 * np.array([s.wall_time for s in solutions]) if solutions else np.full(1, math.nan)
+        return {f"{prefix}_p50_ms": float(np.percentile(ms, 50)), f"{prefix}_p95_ms": float(np.percentile(ms, 95)),
+                f"{prefix}_p99_ms": float(np.percentile(ms, 99)), f"{prefix}_max_ms": float(ms.max()),
+                f"{prefix}_solves": len(solutions), f"{prefix}_failures": sum(not s.success for s in solutions),
+                f"{prefix}_mean_iterations": float(np.mean([s.iterations for s in solutions])) if solutions else math.nan}
+
+    def agreement(prefix, references):
+        pairs = [(sqp_solutions[i], other) for i, other in references.items() if other.success]
+        if not pairs:
+            return {f"{prefix}_solves": 0}
+        cost = np.array([abs(a.cost - b.cost) / max(abs(b.cost), 1e-300) for a, b in pairs])
+        command = 1e6 * np.array([np.abs(a.commands[0] - b.commands[0]).max() for a, b in pairs])
+        return {f"{prefix}_cost_rel_p50": float(np.median(cost)), f"{prefix}_cost_rel_p95": float(np.percentile(cost, 95)),
+                f"{prefix}_cost_rel_max": float(cost.max()), f"{prefix}_command_um_p50": float(np.median(command)),
+                f"{prefix}_command_um_p95": float(np.percentile(command, 95)),
+                f"{prefix}_command_um_max": float(command.max()),
+                f"{prefix}_horizon_ms_max": float(1e3 * max(abs(a.horizon - b.horizon) for a, b in pairs)),
+                f"{prefix}_sqp_cost_not_above": float(np.mean([a.cost <= b.cost * (1 + 1e-6) for a, b in pairs])),
+                f"{prefix}_solves": len(pairs)}
+
+    update_ms = 1e3 * np.array(updates) if updates else np.full(1, math.nan)
+    result = {"controller_final_roll_deg": float(np.degrees(y[12])), "snopt_cold_start_ms": 1e3 * cold_start,
+              "snopt_update_p50_ms": float(np.percentile(update_ms, 50)),
+              "snopt_update_p99_ms": float(np.percentile(update_ms, 99))}
+    result.update(summary("snopt", sqp_solutions))
+    result.update(summary("ipopt", list(ipopt.values())))
+    result.update(summary("nlp_snopt", list(nlp_snopt.values())))
+    result.update(summary("nlp_ipopt", list(nlp_ipopt.values())))
+    result.update(summary("dircol", list(dircol.values())))
+    result.update(agreement("agreement", nlp_snopt))
+    result.update(agreement("dircol_agreement", dircol))
+    result["speedup_vs_dircol_p50"] = result["dircol_p50_ms"] / result["snopt_p50_ms"]
+    result["speedup_vs_dircol_p99"] = result["dircol_p99_ms"] / result["snopt_p99_ms"]
+    result["speedup_vs_nlp_p50"] = result["nlp_snopt_p50_ms"] / result["snopt_p50_ms"]
     return result
 
 

@@ -40,6 +40,7 @@ evaluation: multi-threaded OpenBLAS on a busy 2-core machine made them 10–50×
 
 import contextlib
 import dataclasses
+import gc
 import logging
 import math
 import time
@@ -140,18 +141,36 @@ def _convexified(hessian: np.ndarray, at_bound: np.ndarray) -> np.ndarray:
     return out
 
 
-def _blas_threads_limiter():
-    """A context factory that holds BLAS to one thread during a solve (threadpoolctl, if installed).
+def _realtime_section():
+    """A context factory for a solve: BLAS held to one thread (threadpoolctl, if installed) and Python's
+    cyclic garbage collector paused.
 
     Idle OpenBLAS worker threads spin: on a busy 2-core machine that made the small dense products of a
-    solve several times slower. Without threadpoolctl the solve runs with the process's BLAS setting.
+    solve several times slower. A collection of the older generations inside a solve took up to 80 ms;
+    paused, it runs between solves. Without threadpoolctl the solve runs with the process's BLAS setting.
     """
     try:
         from threadpoolctl import ThreadpoolController
     except ImportError:
-        return contextlib.nullcontext
-    controller = ThreadpoolController()
-    return lambda: controller.limit(limits=1, user_api="blas")
+        controller = None
+    else:
+        controller = ThreadpoolController()
+
+    @contextlib.contextmanager
+    def section():
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            if controller is None:
+                yield
+            else:
+                with controller.limit(limits=1, user_api="blas"):
+                    yield
+        finally:
+            if collecting:
+                gc.enable()
+
+    return section
 
 
 @dataclasses.dataclass
@@ -175,7 +194,7 @@ class ControllerConfig:
     budget) or "nlp" (:class:`CollocationProgram`: the solver iterates on the nonlinear program itself)."""
     solver: str = "snopt"
     """"snopt" or "ipopt": the solver of the program ("nlp") or of each quadratic program ("sqp")."""
-    sqp_iterations: int = 2
+    sqp_iterations: int = 3
     """At most this many SQP iterations per solve from a warm start."""
     sqp_exact_hessian_iterations: int = 1
     """In a warm-started solve, the first this many SQP iterations evaluate the Lagrangian's Hessian; the
@@ -188,13 +207,14 @@ class ControllerConfig:
     1 mm, 0.1 m/s, 0.1 rad, 1 rad/s) and its last step is within `sqp_step_tolerance`."""
     sqp_step_tolerance: float = 1e-4
     """... and max_i |δ𝒫_i|/s_i ≤ this (s: 1 mm for Ω, 10 ms for t_f)."""
-    sqp_step_limits: list[float] = dataclasses.field(default_factory=lambda: [2e-3, 2e-3])
+    sqp_step_limits: list[float] = dataclasses.field(default_factory=lambda: [5e-3, 5e-3])
     """[ΔΩ (m), Δt_f (s)]: the largest change of each command and of t_f in one SQP iteration (a trust
     region: far from a solution, full steps on the linearisation wander; t_f enters F through the crank
     phases of all knots, with 12 harmonics)."""
-    sqp_time_budget: float = 0.0
+    sqp_time_budget: float = 0.004
     """s; if > 0, no SQP iteration is started that would end after this wall time from the solve's start
-    (estimated from the previous iteration). 0: the iteration limits alone (deterministic)."""
+    (estimated from the previous iteration): a real 200 Hz budget, which leaves the iteration count to
+    the machine's speed and load. 0: the iteration limits alone (deterministic, reproducible runs)."""
     snopt_options: dict[str, float] = dataclasses.field(default_factory=lambda: {
         "Major feasibility tolerance": 1e-6,
         "Major optimality tolerance": 1e-4,
@@ -315,11 +335,16 @@ def _linearize(model: PredictionModel, states, commands, horizon: float, phase0:
     k = np.arange(n)
     kc = k[:-1] + 0.5
     phases, midpoint_phases = phase0 + rate * h * k, phase0 + rate * h * kc
-    knots = model.evaluate(y, u, phases, air_velocity_B, order)
+    # The midpoints' lengths are known before F at the knots (dL/dt = L̇ is a state): the length features
+    # and the crank-angle maps of all 2n − 1 points in one pass.
+    lengths = np.concatenate([y[:, LENGTHS], 0.5 * (y[:-1, LENGTHS] + y[1:, LENGTHS])
+                              + (h / 8) * (y[:-1, RATES] - y[1:, RATES])])
+    terms = model.length_and_phase_terms(lengths, np.concatenate([phases, midpoint_phases]), order)
+    knots = model.evaluate(y, u, phases, air_velocity_B, order, terms.rows(slice(0, n)))
     f, fy, fu, fphi = knots.f, knots.fy, knots.fu, knots.fphi
     yc = 0.5 * (y[:-1] + y[1:]) + (h / 8) * (f[:-1] - f[1:])
     uc = 0.5 * (u[:-1] + u[1:])
-    midpoints = model.evaluate(yc, uc, midpoint_phases, air_velocity_B, order)
+    midpoints = model.evaluate(yc, uc, midpoint_phases, air_velocity_B, order, terms.rows(slice(n, None)))
     fc, fcy, fcphi = midpoints.f, midpoints.fy, midpoints.fphi
     defects = y[1:] - y[:-1] - (h / 6) * (f[:-1] + 4 * fc + f[1:])
 
@@ -549,7 +574,7 @@ class CollocationProgram(_HorizonProgram):
         self.defects = prog.AddConstraint(self._defect_function, np.zeros(num_defects), np.zeros(num_defects),
                                           self.variables, "hermite_simpson_defects")
         self.defects.evaluator().SetGradientSparsityPattern(self._defect_sparsity())
-        self._threads = _blas_threads_limiter()
+        self._realtime = _realtime_section()
 
         self.initial_state = prog.AddBoundingBoxConstraint(np.zeros(NUM_STATES), np.zeros(NUM_STATES), self.states[0])
         self.initial_state.evaluator().set_description("initial_state")
@@ -630,7 +655,7 @@ class CollocationProgram(_HorizonProgram):
             guess = self.constant_guess(initial_state)
         self.evaluations = 0
         start = time.perf_counter()
-        with self._threads():
+        with self._realtime():
             result = self.solver.Solve(self.prog, np.asarray(guess, dtype=float), self.options)
         wall = time.perf_counter() - start
         y, u, tf = self._unpack(result.GetSolution(self.variables))
@@ -696,8 +721,11 @@ class CollocationSQP(_HorizonProgram):
         self.cost.evaluator().set_description("quadratic model of the Lagrangian along the linearised defects")
         self._step_options = _solver_options(config)
         self._step_options.SetOption(SnoptSolver.id(), "Scale option", 0)  # the QP is scaled already
+        self._step_options.SetOption(SnoptSolver.id(), "Major print level", 0)
+        self._step_options.SetOption(SnoptSolver.id(), "Minor print level", 0)
         self.options = self._step_options
         self._identity, self._zero = np.eye(self._np), np.zeros(self._np)
+        self._curvature_time = 0.0  # wall time of the last Hessian evaluation (for the time budget only)
         limits = np.asarray(config.sqp_step_limits, dtype=float)
         self._step_limit = np.concatenate([np.full(nu * n, limits[0]), [limits[1]]]) / self._scale
         self._weights = np.asarray(config.weights, dtype=float)
@@ -713,7 +741,7 @@ class CollocationSQP(_HorizonProgram):
         self._fu_du = model.evaluate(np.zeros((1, ns)), np.zeros((1, nu)), [0.0], order=1).fu @ self._du
         self._command_hessian = np.zeros((k, k))
         self._command_hessian[:nu * n, :nu * n] = 2 * config.command_weight * np.eye(nu * n)
-        self._threads = _blas_threads_limiter()
+        self._realtime = _realtime_section()
 
     # ---- one iteration ----
 
@@ -857,11 +885,13 @@ class CollocationSQP(_HorizonProgram):
         error = y[:, TRACKED] - z_ref
         gradient_z = 2 * self._weights * error
         if curvature is None:
+            began = time.perf_counter()
             gradient_y = np.zeros((n, ns))
             gradient_y[:, TRACKED] = gradient_z
             multipliers = self._multipliers(lin, b_inverse, gradient_y)
             hessian = self._lagrangian_hessian(lin, evaluations, directions, multipliers)
             curvature = hessian[:np_, :np_].copy()
+            self._curvature_time = time.perf_counter() - began
         else:
             hessian = np.zeros((np_ + 1, np_ + 1))
             hessian[:np_, :np_] = curvature
@@ -909,13 +939,14 @@ class CollocationSQP(_HorizonProgram):
         exact = max_iterations if guess is None else config.sqp_exact_hessian_iterations
         ok, converged, iterations, status, defect, result, curvature = True, False, 0, 0, math.inf, None, None
         start = time.perf_counter()
-        with self._threads():
+        with self._realtime():
             while iterations < max_iterations:
                 began = time.perf_counter()
                 try:
                     x_new, defect, step, result, held = self.iterate(x, y0, phase0, z_ref, air_velocity_B,
                                                                      None if iterations < exact else curvature)
                     curvature = held
+                    curvature_time = self._curvature_time
                 except (ValueError, np.linalg.LinAlgError) as e:
                     _log.warning("collocation SQP: iteration %d failed: %s", iterations + 1, e)
                     ok = False
@@ -930,7 +961,10 @@ class CollocationSQP(_HorizonProgram):
                     converged = True
                     break
                 now = time.perf_counter()
-                if config.sqp_time_budget > 0 and now - start + (now - began) > config.sqp_time_budget:
+                # The next iteration costs about as much as this one, less the Hessian if it is held.
+                spent = now - began
+                estimate = spent - (curvature_time if iterations + 1 > exact else 0.0)
+                if config.sqp_time_budget > 0 and now - start + estimate > config.sqp_time_budget:
                     break
         wall = time.perf_counter() - start
         n, ns, nu = self.knots, NUM_STATES, NUM_REGULATORS
@@ -1072,11 +1106,13 @@ class CollocationController(LeafSystem):
         program = self.program
         solution = None
         if np.all(np.isfinite(y0)):
-            guess = None
-            if warm[-1] > 0.5:
-                guess = program.shifted_guess(warm[:self._num_decisions], self.config.period, y0, warm[-2], air)
             try:
-                solution = program.solve(y0, phase0, reference, air, guess)
+                with program._realtime():
+                    guess = None
+                    if warm[-1] > 0.5:
+                        guess = program.shifted_guess(warm[:self._num_decisions], self.config.period, y0, warm[-2],
+                                                      air)
+                    solution = program.solve(y0, phase0, reference, air, guess)
             except (RuntimeError, ValueError) as e:  # a solver that throws is a failure, not a crash
                 _log.warning("collocation controller: solve raised at t = %.4f s: %s", context.get_time(), e)
         finite = solution is not None and bool(np.all(np.isfinite(solution.decision_vector)))

@@ -513,24 +513,37 @@ class PredictionModel:
         (see :meth:`ModelEvaluation.weighted_hessians`)."""
         return self.evaluate(y, command, phase, air_velocity_B, order=2).weighted_hessians(weights)
 
-    def evaluate(self, y, command, phase, air_velocity_B=None, order: int = 1) -> "ModelEvaluation":
+    def length_and_phase_terms(self, lengths, phase, order: int = 1) -> "LengthAndPhaseTerms":
+        """The parts of F that depend on the regulator lengths L (N, 6) m and the crank angle φ (N,) rad alone
+        (the length features with their derivatives, the crank-angle maps), for :meth:`evaluate`."""
+        d = np.atleast_2d(np.asarray(lengths, dtype=float)) - self.lengths_nominal
+        phase = np.atleast_1d(np.asarray(phase, dtype=float))
+        splines = self.moment_map.splines
+        bases = fourier_bases(phase, self.moment_map.harmonics, order)
+        matrices = (bases.reshape(-1, bases.shape[2]) @ self._accel_flat).reshape(order + 1, phase.size, 3, -1)
+        return LengthAndPhaseTerms(splines.evaluate(d, order == 2), interactions(d, splines.interaction_limits, order == 2),
+                                   matrices)
+
+    def evaluate(self, y, command, phase, air_velocity_B=None, order: int = 1,
+                 terms: "LengthAndPhaseTerms | None" = None) -> "ModelEvaluation":
         """F at a batch of points, with its first derivatives if `order` ≥ 1 and what its second derivatives
-        need if `order` = 2: y (N, 17), command Ω (N, 6) m, phase (N,) rad, air_velocity_B (3,) m/s."""
+        need if `order` = 2: y (N, 17), command Ω (N, 6) m, phase (N,) rad, air_velocity_B (3,) m/s.
+        `terms`: :meth:`length_and_phase_terms` of these points' lengths and phases, if already known."""
         y = np.atleast_2d(np.asarray(y, dtype=float))
         command = np.atleast_2d(np.asarray(command, dtype=float))
         phase = np.atleast_1d(np.asarray(phase, dtype=float))
         v = self.air_velocity_nominal if air_velocity_B is None else np.asarray(air_velocity_B, dtype=float)
         n = y.shape[0]
+        if terms is None:
+            terms = self.length_and_phase_terms(y[:, LENGTHS], phase, order)
+        spline_terms, interaction_terms, matrices = terms.splines, terms.interactions, terms.matrices
         wn, zeta = self.natural_frequency, self.damping_ratio
         w = y[:, OMEGA]
         (sr, sp), (cr, cp) = np.sin(y[:, ROLL:PITCH + 1]).T, np.cos(y[:, ROLL:PITCH + 1]).T
         tp = sp / cp
         a = sr * w[:, 1] + cr * w[:, 2]
         b = cr * w[:, 1] - sr * w[:, 2]
-        d = y[:, LENGTHS] - self.lengths_nominal
         splines = self.moment_map.splines
-        spline_terms = splines.evaluate(d, order == 2)
-        interaction_terms = interactions(d, splines.interaction_limits, order == 2)
         psi = np.empty((n, self.moment_map.num_features))
         psi[:, 0] = 1.0
         nl = splines.count
@@ -540,9 +553,6 @@ class PredictionModel:
         psi[:, r0:r0 + 6] = y[:, RATES]
         psi[:, r0 + 6:r0 + 9] = w
         psi[:, r0 + 9:r0 + 12] = v - self.air_velocity_nominal
-        # I⁻¹ Σ_k b_k⁽ʲ⁾(φ) C_k: the angular acceleration map and its phase derivatives, (order + 1, N, 3, F).
-        bases = fourier_bases(phase, self.moment_map.harmonics, order)
-        matrices = (bases.reshape(-1, bases.shape[2]) @ self._accel_flat).reshape(order + 1, n, 3, -1)
         # −I⁻¹ ∂(ω × Iω)/∂ω, linear in ω; −I⁻¹ ω × Iω is half of it times ω (a quadratic form).
         gyro_jacobian = (w @ self._gyro_jacobian).reshape(n, 3, 3)
 
@@ -672,6 +682,24 @@ class PredictionModel:
             )
         except (KeyError, ValueError) as e:
             raise ValueError(f"{path}: malformed prediction model: {e}") from e
+
+
+@dataclasses.dataclass
+class LengthAndPhaseTerms:
+    """What F needs of the regulator lengths and the crank angle of a batch of points
+    (:meth:`PredictionModel.length_and_phase_terms`)."""
+
+    splines: tuple
+    """The length splines' values, slopes (and curvatures), each (N, count)."""
+    interactions: tuple
+    """The interaction monomials' values, slopes (and curvatures)."""
+    matrices: np.ndarray
+    """I⁻¹ Σ_k b_k⁽ʲ⁾(φ) C_k, the angular-acceleration map and its crank-angle derivatives: (order + 1, N, 3, F)."""
+
+    def rows(self, index) -> "LengthAndPhaseTerms":
+        """The terms of the points `index` (a slice or index array)."""
+        return LengthAndPhaseTerms(tuple(a[index] for a in self.splines), tuple(a[index] for a in self.interactions),
+                                   self.matrices[:, index])
 
 
 class ModelEvaluation:

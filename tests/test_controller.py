@@ -60,7 +60,12 @@ def _tight(config: ControllerConfig, ipopt_tol: float = 1e-10) -> ControllerConf
     config.snopt_options["Major feasibility tolerance"] = 1e-9
     config.snopt_int_options["Major iterations limit"] = 1000
     config.ipopt_options["tol"] = ipopt_tol
+    config.sqp_time_budget = 0.0  # iterate to convergence whatever the machine's speed
     return config
+
+
+DETERMINISTIC = ControllerConfig(sqp_time_budget=0.0)
+"""The default controller with its iteration limits alone (no wall-time budget): machine-independent."""
 
 
 # ---------------------------------------------------------------- the collocation scheme
@@ -223,7 +228,7 @@ def _program(model, config, method, solver=None):
 
 
 def test_the_sqp_solves_for_the_commands_and_a_free_horizon_within_their_bounds(model):
-    config = ControllerConfig()
+    config = DETERMINISTIC
     program = CollocationSQP(model, config)
     assert program.knots == 5 and program.prog.num_vars() == 5 * 6 + 1 == program.step.size
     assert {b.evaluator().get_description() for b in (program.bounds, program.free_bounds, program.state_strokes)} \
@@ -246,7 +251,7 @@ def test_the_sqp_solves_for_the_commands_and_a_free_horizon_within_their_bounds(
 @pytest.mark.parametrize("method", ["nlp", "sqp"])
 def test_stroke_constraints_become_active_when_the_reference_asks_for_too_much_roll(model, method):
     """Roll needs the wings to differ: an extreme roll request drives left and right to opposite bounds."""
-    program = _program(model, ControllerConfig(), method)
+    program = _program(model, DETERMINISTIC, method)
     lower, upper = model.lengths_min, model.lengths_max
 
     def opposite_bounds(solution):
@@ -359,7 +364,7 @@ def _assert_roll_step_tracked(model, label):
     −10° (the flapping makes it oscillate at 10 Hz; the paper reports 8–10° amplitude) and within 10° of
     −10° from 0.2 s on.
     """
-    config = ControllerConfig()
+    config = DETERMINISTIC
     times, data, stats = _closed_loop(model, config, [math.radians(15.0), PITCH_REF], 0.6)
     roll, pitch = np.degrees(data[12]), np.degrees(data[13])
     late = times >= 0.5 - 1e-9  # the last flap cycle (0.1 s)
