@@ -411,11 +411,9 @@ class IndicialAero(LeafSystem):
         self._amp = amplitudes[:, None]
         self._phi0 = 1.0 - float(np.sum(amplitudes))
         self._rate = 2.0 * np.array(cfg.wagner_rates)[:, None] / strips.chord[None, :]
-        self._wagner_gain = (self._rate * self._amp).ravel()  # (2N,) 2 b_k A_k / c per row of ξ
-        self._wagner_coupling = -self._wagner_gain[:, None]
-        self._wagner_decay = self._rate.ravel()  # (2N,) 2 b_k / c per row of ξ
-        self._twice = np.tile(np.arange(n), 2)  # strip of each row of ξ
-        self._diagonal = np.arange(2 * n) * (2 * n + 1)  # flat indices of the diagonal of a (2N, 2N) matrix
+        self._wagner_gain = self._rate * self._amp  # (2, N): 2 b_k A_k / c, row k of ξ = [x1; x2]
+        # −(2 b_k A_k / c_i) repeated over the two column blocks: M[k, i, j, l] = −(2 b_k A_k / c_i)·K[i, l]
+        self._wagner_coupling = -self._wagner_gain[:, :, None, None] * np.ones((1, 1, 2, 1))  # (2, N, 2, 1)
         half_span_L = 0.5 * strips.width[:, None] * strips.e_s_L
         self._vortex_ends_L = np.concatenate([np.stack([strips.p_LQ - half_span_L, strips.p_LQ + half_span_L], axis=2),
                                               np.ones((n, 1, 2))], axis=1)  # (N, 4, 2): the ends Q ∓ ½Δy·e_s, homogeneous
@@ -578,11 +576,10 @@ class IndicialAero(LeafSystem):
         # The Wagner equations at this airflow, ξ̇ = M ξ + c: with K = downwash matrix · diag(U),
         # ẋ_k = (2b_k/c)·(A_k (U α̂ − φ0 K α̂ − K (x1 + x2)) − U x_k).
         K = out.lifting_line[n:]
-        G = self._wagner_coupling * K[self._twice]  # (2N, N)
-        M = np.concatenate((G, G), axis=1)
-        M.flat[self._diagonal] -= self._wagner_decay * speed[self._twice]
+        M = (self._wagner_coupling * K[None, :, None, :]).reshape(2 * n, 2 * n)
+        M.reshape(-1)[::2 * n + 1] -= (self._rate * speed).ravel()  # the diagonal: −(2 b_k / c_i)·U_i
         out.wagner_matrix = M
-        out.wagner_offset = self._wagner_gain * (speed * alpha_hat - K @ out.phi0_alpha_hat)[self._twice]
+        out.wagner_offset = (self._wagner_gain * (speed * alpha_hat - K @ out.phi0_alpha_hat)).ravel()
 
     def _raise_non_finite(self, context, X, V) -> None:
         """Names the first strip whose body pose or velocity (less the wind) is not finite."""

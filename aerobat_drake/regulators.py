@@ -100,7 +100,6 @@ class RegulatorActuators(LeafSystem):
         # the clamp runs once per new command, not at every integrator stage.
         self._servo_matrix = np.block([[np.zeros((6, 6)), np.eye(6)],
                                        [-self._wn2 * np.eye(6), -self._two_zeta_wn * np.eye(6)]])
-        self._max_rate_squared = config.max_rate**2
         self._forcing = self.DeclareCacheEntry(
             "servo forcing", ValueProducer(allocate=Value[object](np.zeros(12)).Clone, calc=self._calc_forcing),
             {self._command.ticket()})
@@ -152,9 +151,9 @@ class RegulatorActuators(LeafSystem):
     def DoCalcTimeDerivatives(self, context: Context, derivatives: ContinuousState) -> None:
         x = context.get_continuous_state().CopyToVector()
         xdot = self._servo_matrix @ x + self._forcing.Eval(context)
-        rates = x[6:]
-        if rates @ rates >= self._max_rate_squared:  # else no rate is at its limit
-            limit, acceleration = self._config.max_rate, xdot[6:]
+        limit = self._config.max_rate
+        if max(map(abs, x.tolist()[6:])) >= limit:  # else no rate is at its limit
+            rates, acceleration = x[6:], xdot[6:]
             saturated = ((rates >= limit) & (acceleration > 0)) | ((rates <= -limit) & (acceleration < 0))
             acceleration[saturated] = 0.0
         derivatives.SetFromVector(xdot)
