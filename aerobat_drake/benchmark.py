@@ -282,11 +282,13 @@ def machine_info() -> dict:
 
 
 def median_over(repeats: int, measure) -> dict:
-    """The median of each entry of `measure()` (a flat dict of numbers) over `repeats` calls."""
+    """The median of each number in `measure()` (a flat dict) over `repeats` calls; other entries (text,
+    lists) as the first call returned them."""
     if not (isinstance(repeats, int) and repeats >= 1):
         raise ValueError(f"repeats = {repeats!r} is invalid: must be an integer >= 1")
     samples = [measure() for _ in range(repeats)]
-    return {key: statistics.median(sample[key] for sample in samples) for key in samples[0]}
+    return {key: (statistics.median(sample[key] for sample in samples) if isinstance(value, (int, float))
+                  else value) for key, value in samples[0].items()}
 
 
 def plant_and_aero_costs(repeats: int = 3, duration: float = 0.2, derivative_repeats: int = 3000) -> dict:
