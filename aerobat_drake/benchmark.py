@@ -135,7 +135,7 @@ def aero_simulation_overhead(duration: float = 0.2) -> dict:
 
 
 def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=None, ipopt_every: int = 4,
-                           nlp_ipopt_every: int = 10) -> dict:
+                           nlp_ipopt_every: int = 10, reference_every: int = 2) -> dict:
     """Collocation-controller solve times on one recorded sequence of problems (ms) and the agreement of
     the real-time solution with the nonlinear program's optimum.
 
@@ -143,17 +143,22 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
     prediction model (integrated with its command held for each 5 ms period) through a 15° roll step at
     0.05 s; each tick's problem is recorded with its warm start (the shifted previous solution). On the
     same warm problems (the first tick, a cold start, is reported apart): "snopt" is that controller's
-    solve, "ipopt" the SQP with IPOPT (every `ipopt_every`-th problem), "nlp_snopt" and "nlp_ipopt" the
+    solve, "ipopt" the SQP with IPOPT (every `ipopt_every`-th problem), "sqp_10" the SQP (SNOPT) with up
+    to 10 iterations and no time budget, "nlp_snopt" and "nlp_ipopt" the
     nonlinear program solved by SNOPT (every problem) and IPOPT (every `nlp_ipopt_every`-th),
     "dircol" Drake's DirectCollocation with SNOPT (every `dircol_every`-th) from the same guess.
 
     Returns, per method, `{prefix}_{p50,p95,p99,max}_ms`, `_solves`, `_failures`, `_mean_iterations`;
     `snopt_update_{p50,p99}_ms` (warm start and solve: the controller's whole update), `snopt_cold_start_ms`;
-    the agreement of the SQP with `nlp_snopt` on each problem (`agreement_cost_rel_*`: |ΔJ|/J,
-    `agreement_command_um_*`: max |ΔΩ_1|, `agreement_horizon_ms_max`, `agreement_sqp_cost_not_above`:
-    the fraction of problems where the SQP's J ≤ the NLP's J (1 + 1e-6)) and with DirectCollocation
-    (`dircol_agreement_*`); `speedup_vs_dircol_{p50,p99}` and `speedup_vs_nlp_p50`.
+    the agreement of the SQP with the nonlinear program solved tightly by SNOPT (optimality 1e-8, every
+    `reference_every`-th problem, untimed) on the same problem and guess (`agreement_cost_rel_*`:
+    (J_SQP − J_NLP)/J_NLP, `agreement_command_um_*`: max |ΔΩ_1|, `agreement_horizon_ms_max`,
+    `agreement_sqp_cost_not_above`: the fraction of problems where J_SQP ≤ J_NLP (1 + 1e-6)), the same for
+    `sqp_10` (`sqp_10_agreement_*`), the nonlinear program at the controller's tolerances
+    (`nlp_agreement_*`) and for the SQP against
+    DirectCollocation (`dircol_agreement_*`); `speedup_vs_dircol_{p50,p99}` and `speedup_vs_nlp_p50`.
     """
+    import dataclasses
     import math
 
     import numpy as np
@@ -199,7 +204,13 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
         return {i: program.solve(y0, phase0, reference, guess=guess)
                 for i, (y0, phase0, reference, guess) in enumerate(problems) if i % every == 0}
 
+    tight_config = dataclasses.replace(
+        config, snopt_options={"Major feasibility tolerance": 1e-9, "Major optimality tolerance": 1e-8},
+        snopt_int_options={**config.snopt_int_options, "Major iterations limit": 1000})
+    tight = solve_all(CollocationProgram(model, tight_config, "snopt"), reference_every)
     ipopt = solve_all(CollocationSQP(model, config, "ipopt"), ipopt_every)
+    converged = solve_all(CollocationSQP(model, dataclasses.replace(config, sqp_iterations=10, sqp_time_budget=0.0)),
+                          1)
     nlp_snopt = solve_all(CollocationProgram(model, config, "snopt"), 1)
     nlp_ipopt = solve_all(CollocationProgram(model, config, "ipopt"), nlp_ipopt_every)
     dircol = {}
@@ -217,14 +228,16 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
                 f"{prefix}_solves": len(solutions), f"{prefix}_failures": sum(not s.success for s in solutions),
                 f"{prefix}_mean_iterations": float(np.mean([s.iterations for s in solutions])) if solutions else math.nan}
 
-    def agreement(prefix, references):
-        pairs = [(sqp_solutions[i], other) for i, other in references.items() if other.success]
+    def agreement(prefix, references, candidates=None):
+        candidates = dict(enumerate(sqp_solutions)) if candidates is None else candidates
+        pairs = [(candidates[i], other) for i, other in references.items() if other.success and i in candidates]
         if not pairs:
             return {f"{prefix}_solves": 0}
-        cost = np.array([abs(a.cost - b.cost) / max(abs(b.cost), 1e-300) for a, b in pairs])
+        cost = np.array([(a.cost - b.cost) / max(abs(b.cost), 1e-300) for a, b in pairs])
         command = 1e6 * np.array([np.abs(a.commands[0] - b.commands[0]).max() for a, b in pairs])
         return {f"{prefix}_cost_rel_p50": float(np.median(cost)), f"{prefix}_cost_rel_p95": float(np.percentile(cost, 95)),
-                f"{prefix}_cost_rel_max": float(cost.max()), f"{prefix}_command_um_p50": float(np.median(command)),
+                f"{prefix}_cost_rel_max": float(cost.max()), f"{prefix}_cost_rel_min": float(cost.min()),
+                f"{prefix}_command_um_p50": float(np.median(command)),
                 f"{prefix}_command_um_p95": float(np.percentile(command, 95)),
                 f"{prefix}_command_um_max": float(command.max()),
                 f"{prefix}_horizon_ms_max": float(1e3 * max(abs(a.horizon - b.horizon) for a, b in pairs)),
@@ -237,10 +250,13 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
               "snopt_update_p99_ms": float(np.percentile(update_ms, 99))}
     result.update(summary("snopt", sqp_solutions))
     result.update(summary("ipopt", list(ipopt.values())))
+    result.update(summary("sqp_10", list(converged.values())))
     result.update(summary("nlp_snopt", list(nlp_snopt.values())))
     result.update(summary("nlp_ipopt", list(nlp_ipopt.values())))
     result.update(summary("dircol", list(dircol.values())))
-    result.update(agreement("agreement", nlp_snopt))
+    result.update(agreement("agreement", tight))
+    result.update(agreement("sqp_10_agreement", tight, converged))
+    result.update(agreement("nlp_agreement", tight, nlp_snopt))
     result.update(agreement("dircol_agreement", dircol))
     result["speedup_vs_dircol_p50"] = result["dircol_p50_ms"] / result["snopt_p50_ms"]
     result["speedup_vs_dircol_p99"] = result["dircol_p99_ms"] / result["snopt_p99_ms"]

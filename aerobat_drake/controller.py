@@ -1,6 +1,6 @@
 """The paper's collocation controller (Section IV) as a Drake LeafSystem with a 200 Hz discrete update.
 
-The program (built once, re-solved every tick) over n knots t_k = k·h, h = t_f/(n − 1), k = 0..n−1:
+The program over n knots t_k = k·h, h = t_f/(n − 1), k = 0..n−1:
 
     decision vector  𝒴 = [Y_1 … Y_n, Ω_1 … Ω_n, t_f]      (17 n + 6 n + 1 = 116 for n = 5)
     minimise         J = Σ_i (z_i − z_ref)ᵀ C (z_i − z_ref) + r Σ_i |Ω_i − L_nom|²,  z = [roll, pitch, ω_B]
@@ -16,26 +16,36 @@ derivative at each interval's midpoint must equal F there, which is the compress
     d_k = Y_{k+1} − Y_k − (h/6)(F_k + 4 F_c + F_{k+1}),
     F_c = F(Y_c, (Ω_k + Ω_{k+1})/2, φ(t_k + h/2)),  Y_c = (Y_k + Y_{k+1})/2 + (h/8)(F_k − F_{k+1}),
 
-with the crank angle φ(t) = φ0 + 2πf t. The defects are one vectorised NumPy constraint with analytic
-gradients (no AutoDiff of Python code). The term r|Ω − L_nom|² (`command_weight`, not in the paper) makes
+with the crank angle φ(t) = φ0 + 2πf t. The term r|Ω − L_nom|² (`command_weight`, not in the paper) makes
 the optimum unique where the cost does not depend on a regulator; set it to 0 for the paper's cost.
 
-Each tick the controller sets the initial-state bounds, φ0, the air velocity and the references in the
-program it built once, warm-starts from its previous solution shifted by one period, and solves with
-SNOPT (default) or IPOPT. The output is Ω_1, the optimal command at the current knot, held until the
-next tick (L_nom before the first). **Failure policy:** if the solver does not report success (infeasible, iteration
-or time limit, numerical trouble) or returns a non-finite command, the controller holds the last good
-command, counts the failure and logs it; the simulation never stops because of the controller.
+Two formulations of this one program, each built once and updated per tick (`ControllerConfig.method`):
+
+* "sqp" (default, :class:`CollocationSQP`): sequential quadratic programming. Each iteration linearises
+  the defects about the current iterate (F, its Jacobians and, in the first iteration of a tick, its
+  second derivatives at the 2n − 1 points, vectorised NumPy), eliminates δY through the linearised
+  defects and Y_1 = measured, and lets SNOPT (or IPOPT) solve the quadratic program in δ[Ω, t_f] with
+  the exact Hessian of the Lagrangian, the strokes, the t_f bounds and a trust region: cost and
+  constraints in C++, loaded with UpdateCoefficients. At convergence an iterate is a KKT point of the
+  program; in the loop each tick runs up to `sqp_iterations` from the shifted previous iterate within a
+  4 ms wall-time budget (a real-time iteration scheme).
+* "nlp" (:class:`CollocationProgram`): the solver iterates on the program itself, the defects one Python
+  constraint with analytic gradients (tens of milliseconds per solve: SNOPT evaluates it 15–30 times,
+  each evaluation pays for the conversion of 116-variable AutoDiff arrays).
+
+Each tick the controller warm-starts from its previous solution shifted by one period and solves for
+the measured state, crank angle φ0, air velocity and references. The output is Ω_1, the command at the
+current knot, held until the next tick (L_nom before the first). **Failure policy:** if the solver does
+not report success (infeasible, iteration or time limit, numerical trouble; SQP: any of its QPs) or
+returns a non-finite command, the controller holds the last good command, counts the failure and logs
+it; the simulation never stops because of the controller.
 
 :func:`solve_direct_collocation` is the same problem written with Drake's ``DirectCollocation`` on
 :func:`aerobat_drake.prediction.PredictionSystem_` (the reference for tests and the benchmark baseline).
-
-Cost of a solve (aerobat_drake.benchmark.controller_solve_times): a warm SNOPT solve takes 15–30 defect
-evaluations (SNOPT rebuilds its quasi-Newton Hessian from scratch on every call: Drake passes it no
-Hessian or multipliers), each about 0.5 ms of NumPy and 0.7–0.9 ms inside SNOPT and Drake, so a solve is
-tens of milliseconds, not the 5 ms of a real 200 Hz budget. Large BLAS products are kept out of the
-evaluation: multi-threaded OpenBLAS on a busy 2-core machine made them 10–50× slower.
+Solve times of the three on one recorded closed-loop sequence: aerobat_drake.benchmark.controller_solve_times.
+A solve holds BLAS to one thread and pauses Python's garbage collector (:func:`_realtime_section`).
 """
+
 
 
 import contextlib
@@ -212,9 +222,10 @@ class ControllerConfig:
     region: far from a solution, full steps on the linearisation wander; t_f enters F through the crank
     phases of all knots, with 12 harmonics)."""
     sqp_time_budget: float = 0.004
-    """s; if > 0, no SQP iteration is started that would end after this wall time from the solve's start
-    (estimated from the previous iteration): a real 200 Hz budget, which leaves the iteration count to
-    the machine's speed and load. 0: the iteration limits alone (deterministic, reproducible runs)."""
+    """s; if > 0, no SQP iteration of a warm-started solve is started that would end after this wall time
+    from the solve's start (estimated from the previous iteration): a real 200 Hz budget, which leaves the
+    iteration count to the machine's speed and load. 0: the iteration limits alone (deterministic,
+    reproducible runs). A cold start (the first tick) always runs to convergence or its iteration limit."""
     snopt_options: dict[str, float] = dataclasses.field(default_factory=lambda: {
         "Major feasibility tolerance": 1e-6,
         "Major optimality tolerance": 1e-4,
@@ -323,9 +334,9 @@ def hermite_simpson_linearization(model: PredictionModel, states, commands, hori
 
 
 def _linearize(model: PredictionModel, states, commands, horizon: float, phase0: float, air_velocity_B,
-               order: int) -> tuple[HermiteSimpsonLinearization, tuple[ModelEvaluation, ModelEvaluation]]:
-    """:func:`hermite_simpson_linearization` and the model evaluations at the knots and the midpoints
-    (of `order` 2 for second derivatives)."""
+               order: int) -> tuple[HermiteSimpsonLinearization, ModelEvaluation]:
+    """:func:`hermite_simpson_linearization` and the model's evaluation at the n knots and then the n − 1
+    midpoints (of `order` 2 for second derivatives)."""
     y = np.asarray(states, dtype=float)
     u = np.asarray(commands, dtype=float)
     n = y.shape[0]
@@ -339,13 +350,18 @@ def _linearize(model: PredictionModel, states, commands, horizon: float, phase0:
     # and the crank-angle maps of all 2n − 1 points in one pass.
     lengths = np.concatenate([y[:, LENGTHS], 0.5 * (y[:-1, LENGTHS] + y[1:, LENGTHS])
                               + (h / 8) * (y[:-1, RATES] - y[1:, RATES])])
-    terms = model.length_and_phase_terms(lengths, np.concatenate([phases, midpoint_phases]), order)
-    knots = model.evaluate(y, u, phases, air_velocity_B, order, terms.rows(slice(0, n)))
-    f, fy, fu, fphi = knots.f, knots.fy, knots.fu, knots.fphi
+    all_phases = np.concatenate([phases, midpoint_phases])
+    terms = model.length_and_phase_terms(lengths, all_phases, order)
+    # F at the knots gives the midpoint states; then F and its derivatives at all points in one batch.
+    f = model.evaluate(y, u, phases, air_velocity_B, 0, terms.rows(slice(0, n))).f
     yc = 0.5 * (y[:-1] + y[1:]) + (h / 8) * (f[:-1] - f[1:])
     uc = 0.5 * (u[:-1] + u[1:])
-    midpoints = model.evaluate(yc, uc, midpoint_phases, air_velocity_B, order, terms.rows(slice(n, None)))
-    fc, fcy, fcphi = midpoints.f, midpoints.fy, midpoints.fphi
+    points = model.evaluate(np.concatenate([y, yc]), np.concatenate([u, uc]), all_phases, air_velocity_B, order,
+                            terms)
+    f, fc = points.f[:n], points.f[n:]
+    fy, fcy = points.fy[:n], points.fy[n:]
+    fphi, fcphi = points.fphi[:n], points.fphi[n:]
+    fu = points.fu
     defects = y[1:] - y[:-1] - (h / 6) * (f[:-1] + 4 * fc + f[1:])
 
     eye = np.eye(NUM_STATES)
@@ -365,7 +381,7 @@ def _linearize(model: PredictionModel, states, commands, horizon: float, phase0:
         d_u0=-(h / 6) * (3 * fu + 4 * fcy_fu),
         d_u1=-(h / 6) * (3 * fu - 4 * fcy_fu),
         d_tf=-(f[:-1] + 4 * fc + f[1:]) / (6 * m) - (h / 6) * (df_dtf[:-1] + 4 * dfc_dtf + df_dtf[1:]),
-        f=f, fy=fy, fu=fu, fphi=fphi, yc=yc, uc=uc, fc=fc, fcy=fcy, fcphi=fcphi), (knots, midpoints)
+        f=f, fy=fy, fu=fu, fphi=fphi, yc=yc, uc=uc, fc=fc, fcy=fcy, fcphi=fcphi), points
 
 
 def hermite_simpson_defects(model: PredictionModel, states, commands, horizon: float, phase0: float,
@@ -395,13 +411,15 @@ def hermite_simpson_defects(model: PredictionModel, states, commands, horizon: f
 
 
 def hermite_interpolate(model: PredictionModel, states, commands, horizon: float, phase0: float, times,
-                        air_velocity_B=None):
-    """The paper's cubic Hermite interpolant Ỹ(t) and the linear Ω̃(t) at `times` (s, clamped to [0, t_f])."""
+                        air_velocity_B=None, derivatives=None):
+    """The paper's cubic Hermite interpolant Ỹ(t) and the linear Ω̃(t) at `times` (s, clamped to [0, t_f]).
+    `derivatives`: F at the knots (n, 17), if known."""
     y = np.asarray(states, dtype=float)
     u = np.asarray(commands, dtype=float)
     n = y.shape[0]
     h = horizon / (n - 1)
-    f = model.derivatives(y, u, phase0 + model.phase_rate * knot_times(horizon, n), air_velocity_B)
+    f = (model.derivatives(y, u, phase0 + model.phase_rate * knot_times(horizon, n), air_velocity_B)
+         if derivatives is None else derivatives)
     t = np.clip(np.atleast_1d(np.asarray(times, dtype=float)), 0.0, horizon)
     j = np.minimum((t / h).astype(int), n - 2)
     s = (t - j * h)[:, None] / h
@@ -413,14 +431,17 @@ def hermite_interpolate(model: PredictionModel, states, commands, horizon: float
     return y_t, u_t
 
 
-def _runge_kutta_step(model: PredictionModel, state, command, phase: float, steps, air_velocity_B=None) -> np.ndarray:
+def _runge_kutta_step(model: PredictionModel, state, command, phase: float, steps, air_velocity_B=None,
+                      derivative=None) -> np.ndarray:
     """Y after one classical Runge–Kutta step of each length in `steps` (s) from `state` (17) at crank angle
-    `phase` (rad) with Ω = `command` held: (len(steps), 17). The steps are taken side by side (batched)."""
+    `phase` (rad) with Ω = `command` held: (len(steps), 17). The steps are taken side by side (batched);
+    `derivative`: F at the start (17), if known."""
     dt = np.asarray(steps, dtype=float)[:, None]
     y = np.tile(np.asarray(state, dtype=float), (dt.shape[0], 1))
     u = np.tile(np.asarray(command, dtype=float), (dt.shape[0], 1))
     rate = model.phase_rate
-    k1 = model.derivatives(y, u, phase + 0 * dt[:, 0], air_velocity_B)
+    k1 = (model.derivatives(y, u, phase + 0 * dt[:, 0], air_velocity_B) if derivative is None
+          else np.tile(derivative, (dt.shape[0], 1)))
     k2 = model.derivatives(y + 0.5 * dt * k1, u, phase + 0.5 * rate * dt[:, 0], air_velocity_B)
     k3 = model.derivatives(y + 0.5 * dt * k2, u, phase + 0.5 * rate * dt[:, 0], air_velocity_B)
     k4 = model.derivatives(y + dt * k3, u, phase + rate * dt[:, 0], air_velocity_B)
@@ -517,11 +538,13 @@ class _HorizonProgram:
         u_prev = previous[ns * n:(ns + nu) * n].reshape(n, nu)
         tf = float(previous[-1])
         times = shift + knot_times(tf, n)
-        y, u = hermite_interpolate(self.model, y_prev, u_prev, tf, phase0_previous, times, air_velocity_B)
+        f = self.model.derivatives(y_prev, u_prev, phase0_previous + self.model.phase_rate * knot_times(tf, n),
+                                   air_velocity_B)
+        y, u = hermite_interpolate(self.model, y_prev, u_prev, tf, phase0_previous, times, air_velocity_B, f)
         beyond = np.flatnonzero(times > tf)
         if beyond.size:
             y[beyond] = _runge_kutta_step(self.model, y_prev[-1], u_prev[-1], phase0_previous + self.model.phase_rate * tf,
-                                          times[beyond] - tf, air_velocity_B)
+                                          times[beyond] - tf, air_velocity_B, f[-1])
         y[0] = initial_state
         y[1:, LENGTHS] = np.clip(y[1:, LENGTHS], self.model.lengths_min, self.model.lengths_max)
         u = np.clip(u, self.model.lengths_min, self.model.lengths_max)
@@ -671,24 +694,30 @@ class CollocationSQP(_HorizonProgram):
     """The same program solved by sequential quadratic programming, for a real 200 Hz budget.
 
     Each iteration linearises the Hermite–Simpson defects about the current iterate 𝒴̄ (one vectorised
-    evaluation of F, its Jacobians and its second derivatives at the knots and midpoints) and solves the
+    evaluation of F and its Jacobians at the knots and midpoints, :func:`_linearize`) and solves the
     quadratic program
 
         minimise    ∇Jᵀδ + ½ δᵀ ∇²ℒ δ
         subject to  d(𝒴̄) + ∂d/∂𝒴 δ = 0,   Y_1 = measured state,   the strokes,   the t_f bounds,
+                    |δΩ_i| ≤ ΔΩ, |δt_f| ≤ Δt_f                      (trust region, `sqp_step_limits`)
 
-    with ℒ = J + λᵀd the program's Lagrangian (multipliers λ from the adjoint equations at 𝒴̄; its exact
-    Hessian, made positive definite where it is not). The linearised defects determine δY from
-    δ𝒫 = δ[Ω_1 … Ω_n, t_f] (they are solved knot by knot, "condensing"), so the QP that SNOPT or IPOPT
-    solves has the n·6 + 1 decision variables 𝒫 = [Ω, t_f] with their stroke and horizon bounds, the
-    regulator-length strokes of Y_2 … Y_n as linear constraints and a quadratic cost: all evaluated in C++,
-    no Python callbacks. The program is built once; each iteration updates its cost and the length
-    constraints (UpdateCoefficients). An iterate at which the defects vanish and the QP step is zero is a
-    KKT point of the program of :class:`CollocationProgram` (tests/test_controller.py compares the two and
-    Drake's DirectCollocation).
+    with ℒ = J + λᵀd the program's Lagrangian: λ from the adjoint equations ∂ℒ/∂Y_i = 0 at 𝒴̄, ∇²ℒ exact
+    (second derivatives of F through the knots, the midpoint states and the crank phases of t_f,
+    :meth:`_lagrangian_hessian`) in the first `sqp_exact_hessian_iterations` of a warm solve and then held,
+    made positive definite where it is not (:func:`_convexified`). The linearised defects determine δY
+    from δ𝒫 = δ[Ω_1 … Ω_n, t_f] knot by knot ("condensing", :meth:`_directions`), so the QP has the n·6 + 1
+    variables of δ𝒫 (scaled, and whitened where they are off their bounds: :meth:`_solve_step`), their
+    bounds and the linearised regulator-length strokes of Y_2 … Y_n: cost and constraints all evaluated in
+    C++ by SNOPT or IPOPT, no Python callbacks; the program is built once and each iteration updates it
+    (UpdateCoefficients, set_bounds). An iterate whose defects vanish and whose QP step is zero is a KKT
+    point of the program of :class:`CollocationProgram` (tests/test_controller.py compares it with that
+    program's optimum and Drake's DirectCollocation's).
 
-    Attributes kept for inspection: `prog`, `commands` (n, 6) and `horizon` (t_f) decision variables, and
-    the bindings `command_strokes`, `horizon_bounds`, `state_strokes` and `cost`.
+    In the loop (a real-time iteration): up to `sqp_iterations` per tick from the shifted previous iterate,
+    stopped early at convergence or by `sqp_time_budget`; the command is that of the last iterate.
+
+    Attributes kept for inspection: `prog` and its variables `step` (w) and bindings `bounds`,
+    `free_bounds`, `state_strokes` and `cost` (their content is that of the last QP).
     """
 
     def __init__(self, model: PredictionModel, config: ControllerConfig = ControllerConfig(), solver: str | None = None):
@@ -779,7 +808,6 @@ class CollocationSQP(_HorizonProgram):
     def _lagrangian_hessian(self, lin: HermiteSimpsonLinearization, evaluations, directions, multipliers):
         """∇²(λᵀd) along the directions (n·6 + 2)² (the second-order chain rule through the knots, the
         midpoint states Y_c and the phases φ_k = φ0 + 2πf k t_f/(n − 1))."""
-        knots, midpoints = evaluations
         n = self.knots
         m = n - 1
         h = lin.horizon / m
@@ -804,9 +832,9 @@ class CollocationSQP(_HorizonProgram):
         k = dt.size
         w_knots = np.concatenate([directions, (knot_phase[:, None] * dt)[:, None, :]], axis=1)
         w_mid = np.concatenate([dyc, (mid_phase[:, None] * dt)[:, None, :]], axis=1)
-        hessian = (w_knots.reshape(-1, k).T @ (knots.weighted_hessians(knot_weights) @ w_knots).reshape(-1, k)
-                   + w_mid.reshape(-1, k).T @ (midpoints.weighted_hessians(-(4 * h / 6) * multipliers)
-                                               @ w_mid).reshape(-1, k))
+        w_points = np.concatenate([w_knots, w_mid])
+        weighted = evaluations.weighted_hessians(np.concatenate([knot_weights, -(4 * h / 6) * multipliers]))
+        hessian = w_points.reshape(-1, k).T @ (weighted @ w_points).reshape(-1, k)
         a = (np.einsum("ni,nik->k", knot_sum, df) / 6 + (4 / 6) * np.einsum("ji,jik->k", multipliers, dfc)
              + (h / 12) * np.einsum("ji,jik->k", nu_c, df[:-1] - df[1:]))
         hessian -= (np.outer(dt, a) + np.outer(a, dt)) / m
@@ -922,7 +950,7 @@ class CollocationSQP(_HorizonProgram):
         step are within `config.sqp_defect_tolerance` and `config.sqp_step_tolerance` (then the iterate is
         a KKT point of the program: `converged`), for at most `max_iterations` (default:
         `config.sqp_iterations` from a guess, `config.sqp_cold_start_iterations` from the constant guess)
-        or until `config.sqp_time_budget` would be exceeded.
+        or, from a guess, until `config.sqp_time_budget` would be exceeded.
 
         The solution succeeds when every QP did and the iterate is finite (a real-time iteration: the
         iterate after the last QP, whose linearised defects vanish, is used). `defect` is the largest scaled
@@ -937,6 +965,7 @@ class CollocationSQP(_HorizonProgram):
         x = np.array(self.constant_guess(y0) if guess is None else guess, dtype=float)
         x[:NUM_STATES] = y0
         exact = max_iterations if guess is None else config.sqp_exact_hessian_iterations
+        budget = config.sqp_time_budget if guess is not None else 0.0  # a cold start runs once, to convergence
         ok, converged, iterations, status, defect, result, curvature = True, False, 0, 0, math.inf, None, None
         start = time.perf_counter()
         with self._realtime():
@@ -964,7 +993,7 @@ class CollocationSQP(_HorizonProgram):
                 # The next iteration costs about as much as this one, less the Hessian if it is held.
                 spent = now - began
                 estimate = spent - (curvature_time if iterations + 1 > exact else 0.0)
-                if config.sqp_time_budget > 0 and now - start + estimate > config.sqp_time_budget:
+                if budget > 0 and now - start + estimate > budget:
                     break
         wall = time.perf_counter() - start
         n, ns, nu = self.knots, NUM_STATES, NUM_REGULATORS

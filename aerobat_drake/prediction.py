@@ -39,6 +39,14 @@ moments sampled from the project's full model by ``scripts/identify_prediction_m
 them, with the inertia, the nominal lengths and the fit residuals, to a versioned JSON file
 (``models/prediction_model.json``). Nothing in it is hand-tuned; the number of harmonics and the sampling
 are recorded in the file.
+
+Evaluation (the controller's hot loop, :meth:`PredictionModel.evaluate`): F for a batch of points with its
+Jacobians F_Y, F_Ω, F_φ and, for the SQP's Lagrangian Hessian, the weighted second derivatives ∇²(wᵀF)
+over [Y, φ] (:meth:`ModelEvaluation.weighted_hessians`; F is linear in Ω). The coefficients are stored
+premultiplied by I⁻¹ (the map gives angular accelerations), the gyroscopic term and its derivatives are
+fixed tensors in ω, and what depends on the lengths and the crank angle alone (splines, interaction
+monomials and their derivatives, the Fourier maps: :meth:`PredictionModel.length_and_phase_terms`) can be
+computed once for all the collocation points of an iteration.
 """
 
 from __future__ import annotations

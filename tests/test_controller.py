@@ -386,8 +386,9 @@ def test_closed_loop_roll_step_on_a_pitch_trimmed_model(model):
 @pytest.mark.xfail(strict=True, reason=(
     "the identified model is not pitch-trimmed at its identification point (2 m/s, pitch −10°): the nominal "
     "gait's cycle-mean pitch moment is +27 mN·m (nose down) and its 10 Hz pitch moment ±60 mN·m; with the "
-    "5-knot, ≤ 50 ms horizon the controller holds neither the pitch mean nor the roll to 1° (measured: roll "
-    "7–14°, pitch −11..+13° with a cycle mean of 0° over 0.5–0.6 s)"))
+    "5-knot, ≤ 50 ms horizon the controller holds neither the pitch mean nor the roll to 1° (measured with "
+    "the SQP: roll 10–14.5°, pitch −10.5..+12° with a cycle mean of 0.2° over 0.5–0.6 s; with the NLP: roll "
+    "7–14°, pitch −11..+13°, cycle mean 0°)"))
 def test_closed_loop_roll_step_on_the_identified_model():
     _assert_roll_step_tracked(PredictionModel.load(), "identified model")
 
