@@ -117,38 +117,41 @@ _EIGENVALUE_FLOOR = 1e-8
 """Eigenvalues of the SQP's scaled reduced Hessian are floored at this fraction of the largest one."""
 
 
-def _convexified(hessian: np.ndarray, at_bound: np.ndarray) -> np.ndarray:
-    """A positive-definite stand-in for a symmetric (scaled) Hessian that keeps its rows of the variables
-    not at a bound (`at_bound`: boolean mask) where those are positive definite: the Hessian itself if it
-    is positive definite.
+def _whitening(hessian: np.ndarray, at_bound: np.ndarray):
+    """The QP's Hessian in whitened variables: (T_F, Q) with σ_F = T_F w_F for the variables F not at a
+    bound (`at_bound`: boolean mask), σ_B = w_B for the others, and Q the Hessian in w, positive definite.
 
-    Near a solution with active bounds the program's reduced Hessian is positive definite on the free
-    variables only; changing it there would turn Newton's quadratic convergence into a linear one. So the
-    free block H_FF keeps its value if it is positive definite and otherwise has its eigenvalues replaced
-    by their magnitudes (floored at `_EIGENVALUE_FLOOR` of the largest entry of H), the coupling H_FB is
-    kept, and the bound block becomes H_BF H_FF⁻¹ H_FB + diag(|H_BB|) (a positive Schur complement).
+    Q's free block is the identity (T_Fᵀ H_FF T_F = I), its coupling block T_Fᵀ H_FB, its bound block H_BB:
+    the QP of `hessian` itself where that is positive definite. Near a solution with active bounds the
+    program's reduced Hessian is positive definite on the free variables only, and changing it there
+    would turn Newton's quadratic convergence into a linear one; so where H is not positive definite,
+    H_FF keeps its value if it is (T_F from its Cholesky factor) and otherwise has its eigenvalues replaced
+    by their magnitudes (floored at `_EIGENVALUE_FLOOR` of the largest entry of H), the coupling is kept,
+    and the bound block becomes the positive Schur complement H_BF H_FF⁻¹ H_FB + diag(|H_BB|) if needed.
     """
-    if lapack.dpotrf(hessian, lower=1)[1] == 0:
-        return hessian
     free, bound = np.flatnonzero(~at_bound), np.flatnonzero(at_bound)
     floor = _EIGENVALUE_FLOOR * max(float(np.abs(hessian).max()), 1e-300)
-    if not free.size or not bound.size:
-        values, vectors = np.linalg.eigh(hessian)
-        return (vectors * np.maximum(np.abs(values), floor)) @ vectors.T
-    out = hessian.copy()
-    block = hessian[np.ix_(free, free)]
-    factor, info = lapack.dpotrf(block, lower=1, clean=1)
-    if info == 0:
-        coupling = lapack.dtrtrs(factor, hessian[np.ix_(free, bound)], lower=1)[0]  # L_F⁻¹ H_FB
-    else:
-        values, vectors = np.linalg.eigh(block)
-        values = np.sqrt(np.maximum(np.abs(values), floor))
-        out[np.ix_(free, free)] = (vectors * values**2) @ vectors.T
-        coupling = (vectors.T @ hessian[np.ix_(free, bound)]) / values[:, None]
+    q = hessian.copy()
+    t_free = np.zeros((0, 0))
+    if free.size:
+        block = hessian[np.ix_(free, free)]
+        factor, info = lapack.dpotrf(block, lower=1, clean=1)
+        if info == 0:
+            t_free = lapack.dtrtri(factor, lower=1)[0].T
+        else:
+            values, vectors = np.linalg.eigh(block)
+            t_free = vectors / np.sqrt(np.maximum(np.abs(values), floor))
+        q[np.ix_(free, free)] = np.eye(free.size)
     if bound.size:
-        out[np.ix_(bound, bound)] = coupling.T @ coupling + np.diag(np.maximum(np.abs(np.diagonal(hessian)[bound]),
-                                                                                 floor))
-    return out
+        coupling = t_free.T @ hessian[np.ix_(free, bound)]
+        q[np.ix_(free, bound)] = coupling
+        q[np.ix_(bound, free)] = coupling.T
+        schur = hessian[np.ix_(bound, bound)] - coupling.T @ coupling
+        if lapack.dpotrf(schur, lower=1)[1] != 0:
+            replacement = coupling.T @ coupling
+            replacement.flat[::bound.size + 1] += np.maximum(np.abs(np.diagonal(hessian)[bound]), floor)
+            q[np.ix_(bound, bound)] = replacement
+    return t_free, q
 
 
 def _realtime_section():
@@ -704,7 +707,7 @@ class CollocationSQP(_HorizonProgram):
     with ℒ = J + λᵀd the program's Lagrangian: λ from the adjoint equations ∂ℒ/∂Y_i = 0 at 𝒴̄, ∇²ℒ exact
     (second derivatives of F through the knots, the midpoint states and the crank phases of t_f,
     :meth:`_lagrangian_hessian`) in the first `sqp_exact_hessian_iterations` of a warm solve and then held,
-    made positive definite where it is not (:func:`_convexified`). The linearised defects determine δY
+    made positive definite where it is not (:func:`_whitening`). The linearised defects determine δY
     from δ𝒫 = δ[Ω_1 … Ω_n, t_f] knot by knot ("condensing", :meth:`_directions`), so the QP has the n·6 + 1
     variables of δ𝒫 (scaled, and whitened where they are off their bounds: :meth:`_solve_step`), their
     bounds and the linearised regulator-length strokes of Y_2 … Y_n: cost and constraints all evaluated in
@@ -758,6 +761,7 @@ class CollocationSQP(_HorizonProgram):
         limits = np.asarray(config.sqp_step_limits, dtype=float)
         self._step_limit = np.concatenate([np.full(nu * n, limits[0]), [limits[1]]]) / self._scale
         self._weights = np.asarray(config.weights, dtype=float)
+        self._length_min, self._length_max = np.tile(model.lengths_min, n - 1), np.tile(model.lengths_max, n - 1)
         self._lower = np.concatenate([np.tile(model.lengths_min, n), [config.horizon_bounds[0]]])
         self._upper = np.concatenate([np.tile(model.lengths_max, n), [config.horizon_bounds[1]]])
         # Directions: δ𝒫 (n·6 + 1 columns) and the offset of δY forced by the defects and Y_1 (last column).
@@ -845,28 +849,18 @@ class CollocationSQP(_HorizonProgram):
         linearised lengths `length_offsets` + `length_rows` σ (m) within their strokes. Returns (σ, the
         solver's result).
 
-        Its variables are w = [T_Fᵀ⁻¹σ_F, σ_B]: the variables F not at a bound are whitened by the Cholesky
-        factor of H_FF (an identity Hessian block, which the solvers' quasi-Newton methods start from:
-        Drake passes them no Hessian, and the free block is where Newton's step lives), the variables B at
-        a bound keep their bounds as simple bounds (SNOPT holds them nonbasic). The free variables' bounds
-        are linear constraints on w, and so are the lengths' strokes: those within `_STROKE_MARGIN` of a
-        stroke at the start, then any the solution violates (re-solved until none is).
+        Its variables are w = [T_F⁻¹σ_F, σ_B] (:func:`_whitening`, which also makes H positive definite):
+        the variables F not at a bound are whitened (an identity Hessian block, which the solvers'
+        quasi-Newton methods start from: Drake passes them no Hessian, and the free block is where Newton's
+        step lives), the variables B at a bound keep their bounds as simple bounds (SNOPT holds them
+        nonbasic). The free variables' bounds are linear constraints on w, and so are the lengths' strokes:
+        those within `_STROKE_MARGIN` of a stroke at the start, and all of them if the solution violates
+        one (then solved again).
         """
-        free, bound = np.flatnonzero(~at_bound), np.flatnonzero(at_bound)
+        free = np.flatnonzero(~at_bound)
         lower = np.maximum(lower, -self._step_limit)
         upper = np.minimum(upper, self._step_limit)
-        t_free = np.zeros((0, 0))  # σ_F = T_F w_F, T_Fᵀ H_FF T_F = I
-        if free.size:
-            factor, info = lapack.dpotrf(h[np.ix_(free, free)], lower=1, clean=1)
-            inverse, info_inverse = lapack.dtrtri(factor, lower=1)
-            if info or info_inverse:
-                raise ValueError(f"the QP's Hessian is not positive definite (LAPACK info {info}, {info_inverse})")
-            t_free = inverse.T
-        q = h.copy()  # the Hessian in w
-        q[np.ix_(free, free)] = np.eye(free.size)
-        coupling = t_free.T @ h[np.ix_(free, bound)]
-        q[np.ix_(free, bound)] = coupling
-        q[np.ix_(bound, free)] = coupling.T
+        t_free, q = _whitening(h, at_bound)
         linear = g.copy()
         linear[free] = t_free.T @ g[free]
         self.cost.evaluator().UpdateCoefficients(q, linear, 0.0, is_convex=True)
@@ -876,9 +870,8 @@ class CollocationSQP(_HorizonProgram):
         self.free_bounds.evaluator().UpdateCoefficients(free_rows, lower[free], upper[free])
         rows = length_rows.copy()
         rows[:, free] = length_rows[:, free] @ t_free
-        model = self.model
-        low = np.tile(model.lengths_min, self.knots - 1) - length_offsets
-        high = np.tile(model.lengths_max, self.knots - 1) - length_offsets
+        low = self._length_min - length_offsets
+        high = self._length_max - length_offsets
         selected = (low > -_STROKE_MARGIN) | (high < _STROKE_MARGIN)
         while True:
             self.state_strokes.evaluator().UpdateCoefficients(rows[selected] / _COMMAND_SCALE,
@@ -891,7 +884,7 @@ class CollocationSQP(_HorizonProgram):
             if not (result.is_success() and np.any(violated)):
                 w[free] = t_free @ w[free]
                 return w, result
-            selected |= violated
+            selected[:] = True
 
     def iterate(self, x, initial_state, phase0: float, z_ref, air_velocity_B=None, curvature=None):
         """One SQP iteration from 𝒴̄ = `x`.
@@ -932,7 +925,7 @@ class CollocationSQP(_HorizonProgram):
         p = x[ns * n:]
         linear = gradient[:np_] + hessian[:np_, np_]
         at_bound = (p <= self._lower + 1e-6 * s) | (p >= self._upper - 1e-6 * s)
-        h = _convexified(hessian[:np_, :np_] * s[:, None] * s[None, :], at_bound)
+        h = hessian[:np_, :np_] * s[:, None] * s[None, :]
         step, result = self._solve_step(h, linear * s, at_bound, (self._lower - p) / s, (self._upper - p) / s,
                                         directions[1:, LENGTHS, :np_].reshape(-1, np_) * s,
                                         (y[1:, LENGTHS] + directions[1:, LENGTHS, np_]).ravel())
