@@ -54,7 +54,6 @@ import gc
 import logging
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 from pydrake.planning import DirectCollocation
@@ -82,7 +81,6 @@ from aerobat_drake.prediction import (
     ModelEvaluation,
     NUM_REGULATORS,
     NUM_STATES,
-    OMEGA,
     PITCH,
     RATES,
     ROLL,
@@ -499,11 +497,20 @@ def _solver_status(result: MathematicalProgramResult) -> int:
 
 
 class _HorizonProgram:
-    """What both formulations share: guesses, the cost J and the defects of a knot sequence."""
+    """What both formulations share: the model, config and solver, guesses, the cost J and the defects of a
+    knot sequence."""
 
-    model: PredictionModel
-    config: ControllerConfig
-    knots: int
+    def __init__(self, model: PredictionModel, config: ControllerConfig, solver: str | None):
+        config.validate("controller")
+        self.model = model
+        self.config = config
+        self.knots = config.knots
+        self.solver_name = solver or config.solver
+        check_choice("solver", self.solver_name, ("snopt", "ipopt"))
+        self.solver = SnoptSolver() if self.solver_name == "snopt" else IpoptSolver()
+        if not self.solver.available():
+            raise RuntimeError(f"the {self.solver_name} solver is not available in this Drake build")
+        self._realtime = _realtime_section()
 
     def tracking_cost(self, states, commands, reference) -> float:
         """J = Σ_i (z_i − z_ref)ᵀ C (z_i − z_ref) + r Σ_i |Ω_i − L_nom|² of knots (n, 17) and commands (n, 6)."""
@@ -565,17 +572,9 @@ class CollocationProgram(_HorizonProgram):
     """
 
     def __init__(self, model: PredictionModel, config: ControllerConfig = ControllerConfig(), solver: str | None = None):
-        config.validate("controller")
-        self.model = model
-        self.config = config
-        self.solver_name = solver or config.solver
-        check_choice("solver", self.solver_name, ("snopt", "ipopt"))
-        self.solver = SnoptSolver() if self.solver_name == "snopt" else IpoptSolver()
-        if not self.solver.available():
-            raise RuntimeError(f"the {self.solver_name} solver is not available in this Drake build")
+        super().__init__(model, config, solver)
         self.options = _solver_options(config)
-        n = config.knots
-        self.knots = n
+        n = self.knots
         prog = self.prog = MathematicalProgram()
         # Created knot by knot so that the program's variable order is 𝒴's order.
         self.states = np.array([prog.NewContinuousVariables(NUM_STATES, f"Y{i + 1}") for i in range(n)])
@@ -600,7 +599,6 @@ class CollocationProgram(_HorizonProgram):
         self.defects = prog.AddConstraint(self._defect_function, np.zeros(num_defects), np.zeros(num_defects),
                                           self.variables, "hermite_simpson_defects")
         self.defects.evaluator().SetGradientSparsityPattern(self._defect_sparsity())
-        self._realtime = _realtime_section()
 
         self.initial_state = prog.AddBoundingBoxConstraint(np.zeros(NUM_STATES), np.zeros(NUM_STATES), self.states[0])
         self.initial_state.evaluator().set_description("initial_state")
@@ -724,15 +722,8 @@ class CollocationSQP(_HorizonProgram):
     """
 
     def __init__(self, model: PredictionModel, config: ControllerConfig = ControllerConfig(), solver: str | None = None):
-        config.validate("controller")
-        self.model = model
-        self.config = config
-        self.solver_name = solver or config.solver
-        check_choice("solver", self.solver_name, ("snopt", "ipopt"))
-        self.solver = SnoptSolver() if self.solver_name == "snopt" else IpoptSolver()
-        if not self.solver.available():
-            raise RuntimeError(f"the {self.solver_name} solver is not available in this Drake build")
-        n = self.knots = config.knots
+        super().__init__(model, config, solver)
+        n = self.knots
         ns, nu = NUM_STATES, NUM_REGULATORS
         self._np = nu * n + 1  # 𝒫 = [Ω_1 … Ω_n, t_f]
         self._scale = np.concatenate([np.full(nu * n, _COMMAND_SCALE), [_QP_HORIZON_SCALE]])
@@ -774,7 +765,6 @@ class CollocationSQP(_HorizonProgram):
         self._fu_du = model.evaluate(np.zeros((1, ns)), np.zeros((1, nu)), [0.0], order=1).fu @ self._du
         self._command_hessian = np.zeros((k, k))
         self._command_hessian[:nu * n, :nu * n] = 2 * config.command_weight * np.eye(nu * n)
-        self._realtime = _realtime_section()
 
     # ---- one iteration ----
 

@@ -383,6 +383,22 @@ def test_closed_loop_roll_step_on_a_pitch_trimmed_model(model):
     _assert_roll_step_tracked(model, "trimmed strip model")
 
 
+def test_the_sqp_controller_flies_the_roll_step_like_the_nonlinear_program_controller(model):
+    """Closed loop on the trimmed fixture: the SQP controller (up to 3 iterations per tick from the shifted
+    previous iterate, no wall-time budget so that the test does not depend on the machine) and the
+    nonlinear program solved by SNOPT every tick give the same roll and pitch histories to within a
+    fraction of a degree (the pitch oscillates by about ±1.5° at the flapping frequency)."""
+    reference = [math.radians(15.0), PITCH_REF]
+    _, sqp, _ = _closed_loop(model, DETERMINISTIC, reference, 0.4)
+    _, nlp, stats = _closed_loop(model, ControllerConfig(method="nlp"), reference, 0.4)
+    assert stats[5, -1] == 0
+    roll_difference = np.degrees(np.abs(sqp[12] - nlp[12])).max()
+    pitch_difference = np.degrees(np.abs(sqp[13] - nlp[13])).max()
+    print(f"SQP vs NLP closed loop: max |Δroll| {roll_difference:.3f} deg, max |Δpitch| {pitch_difference:.3f} deg")
+    assert np.degrees(np.ptp(nlp[12])) > 10.0  # it did roll
+    assert roll_difference < 0.5 and pitch_difference < 1.0
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "the identified model is not pitch-trimmed at its identification point (2 m/s, pitch −10°): the nominal "
     "gait's cycle-mean pitch moment is +27 mN·m (nose down) and its 10 Hz pitch moment ±60 mN·m; with the "
