@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -248,6 +249,26 @@ def test_the_sqp_solves_for_the_commands_and_a_free_horizon_within_their_bounds(
                                0.0, atol=1e-9)
 
 
+def test_sqp_steps_stay_in_the_trust_region_and_the_time_budget_stops_the_iterations(model):
+    y0 = _state(0.05, PITCH_REF, (0.3, 0.0, 0.0))
+    reference = [math.radians(15.0), PITCH_REF]
+    limits = [1e-4, 1e-4]
+    program = CollocationSQP(model, dataclasses.replace(DETERMINISTIC, sqp_step_limits=limits))
+    guess = program.constant_guess(y0)
+    one = program.solve(y0, 0.3, reference, guess=guess, max_iterations=1)
+    assert one.success and one.iterations == 1
+    assert np.abs(one.commands - guess[85:115].reshape(5, 6)).max() == pytest.approx(limits[0], rel=1e-6)
+    assert abs(one.horizon - guess[-1]) <= limits[1] * (1 + 1e-9)
+    three = program.solve(y0, 0.3, reference, guess=guess, max_iterations=3)
+    assert three.iterations == 3
+    assert np.abs(three.commands - guess[85:115].reshape(5, 6)).max() == pytest.approx(3 * limits[0], rel=1e-6)
+    # A budget shorter than one iteration: a warm solve stops after its first; a cold start ignores it.
+    hurried = CollocationSQP(model, dataclasses.replace(DETERMINISTIC, sqp_time_budget=1e-9))
+    assert hurried.solve(y0, 0.3, reference, guess=guess).iterations == 1
+    cold = hurried.solve(y0, 0.3, reference)
+    assert cold.iterations > 1 and cold.converged
+
+
 @pytest.mark.parametrize("method", ["nlp", "sqp"])
 def test_stroke_constraints_become_active_when_the_reference_asks_for_too_much_roll(model, method):
     """Roll needs the wings to differ: an extreme roll request drives left and right to opposite bounds."""
@@ -471,6 +492,10 @@ def test_config_loads_from_yaml_and_names_bad_fields():
                         ("weights: [1, 1, 1]\n", "controller.weights"),
                         ("period: -0.005\n", "controller.period"),
                         ("knots: 2\n", "controller.knots"),
+                        ("method: newton\n", "controller.method"),
+                        ("sqp_iterations: 0\n", "controller.sqp_iterations"),
+                        ("sqp_step_limits: [0.005, -0.001]\n", "controller.sqp_step_limits[1]"),
+                        ("sqp_time_budget: -0.004\n", "controller.sqp_time_budget"),
                         ("weight: [1]\n", "controller.weight")):
-        with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        with pytest.raises(ConfigError, match=re.escape(field)):
             load_typed(ControllerConfig, data=text, path="controller")
