@@ -13,7 +13,7 @@ from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
 from aerobat_drake.plant import PlantConfig
 from aerobat_drake.regulators import RegulatorActuators, RegulatorConfig
-from aerobat_drake.scenario import Scenario
+from aerobat_drake.scenario import InitialCondition, Scenario
 
 NOMINAL = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
 
@@ -83,6 +83,7 @@ def test_plant_prismatic_joint_follows_the_servo():
     command[1] += 2e-3  # left L5a
     command[5] -= 1e-3  # right L5b
     scenario = Scenario(duration=0.08, plant=PlantConfig(free_floating=False), aerodynamics=False, control=False,
+                        initial=InitialCondition(regulator_lengths=list(NOMINAL)),
                         regulator_commands=list(command))
     handles = build_diagram(scenario)
     result = simulate(handles)
@@ -99,6 +100,7 @@ def test_plant_joint_stops_at_the_stroke_limit():
     command = NOMINAL.copy()
     command[0] = 0.05  # left L3b, far beyond its stroke
     scenario = Scenario(duration=0.15, plant=PlantConfig(free_floating=False), aerodynamics=False, control=False,
+                        initial=InitialCondition(regulator_lengths=list(NOMINAL)),
                         regulator_commands=list(command))
     handles = build_diagram(scenario)
     result = simulate(handles)
@@ -119,3 +121,29 @@ def test_state_lives_in_the_context():
     np.testing.assert_allclose(regulators.get_lengths_output_port().Eval(clone), NOMINAL + 1e-3)
     with pytest.raises(ValueError, match="outside the strokes"):
         regulators.set_state(context, NOMINAL + 0.05)
+
+
+def test_sampled_commands_are_counted_once_per_sample():
+    """With a command held between multiples of a known period (the controller's), each new clamped sample
+    is counted once, whatever the number of simulator steps it is held for."""
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    period = 0.005
+    upper = REGULATOR_STROKES[1].maximum
+    samples = [NOMINAL.copy() for _ in range(5)]
+    samples[1][1] = upper + 1e-3           # one channel beyond its stroke
+    samples[2][1] = upper + 2e-3           # a new sample, still beyond
+    samples[3][[1, 4]] = [upper + 2e-3, 0.05]  # two channels beyond
+    source = TrajectorySource(PiecewisePolynomial.ZeroOrderHold(period * np.arange(6), np.array(samples + [NOMINAL]).T))
+    builder = DiagramBuilder()
+    regulators = builder.AddSystem(RegulatorActuators(RegulatorConfig(), command_period=period))
+    builder.AddSystem(source)
+    builder.Connect(source.get_output_port(), regulators.get_commanded_lengths_input_port())
+    simulator = Simulator(builder.Build())
+    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    simulator.get_mutable_integrator().set_maximum_step_size(1e-4)
+    regulators.set_state(regulators.GetMyMutableContextFromRoot(simulator.get_mutable_context()), NOMINAL)
+    simulator.AdvanceTo(5.5 * period)
+    context = regulators.GetMyContextFromRoot(simulator.get_context())
+    assert regulators.get_clamp_count_output_port().Eval(context)[0] == 1 + 1 + 2
