@@ -3,7 +3,6 @@
 import dataclasses
 
 import numpy as np
-from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RollPitchYaw
 
 from aerobat_drake.diagram import AerobatDiagram
@@ -27,19 +26,22 @@ class BodyHistory:
 
 
 def body_history(handles: AerobatDiagram, plant_state: np.ndarray) -> BodyHistory:
-    """The body's pose and velocity per logged sample, from the plant's logged state (columns)."""
+    """The body's pose and velocity per logged sample, from the plant's logged state (columns); any mount."""
     plant = handles.aerobat.plant
     body = handles.aerobat.body
-    q0 = body.floating_positions_start()
-    v0 = plant.num_positions() + body.floating_velocities_start_in_v()
-    quaternions = plant_state[q0:q0 + 4].T
-    rpy, w_B = [], []
-    for quaternion, w_W in zip(quaternions, plant_state[v0:v0 + 3].T):
-        rotation = RollPitchYaw(Quaternion(quaternion / np.linalg.norm(quaternion)))
-        rpy.append(rotation.vector())
-        w_B.append(rotation.ToRotationMatrix().matrix().T @ w_W)
-    return BodyHistory(p_WB=plant_state[q0 + 4:q0 + 7].T, roll_pitch_yaw=np.unwrap(np.array(rpy), axis=0),
-                       v_WB=plant_state[v0 + 3:v0 + 6].T, w_WB=plant_state[v0:v0 + 3].T, w_WB_B=np.array(w_B))
+    context = plant.CreateDefaultContext()
+    p_WB, rpy, v_WB, w_WB, w_WB_B = [], [], [], [], []
+    for x in plant_state.T:
+        plant.SetPositionsAndVelocities(context, x)
+        X_WB = plant.EvalBodyPoseInWorld(context, body)
+        V_WB = plant.EvalBodySpatialVelocityInWorld(context, body)
+        p_WB.append(X_WB.translation())
+        rpy.append(RollPitchYaw(X_WB.rotation()).vector())
+        v_WB.append(V_WB.translational())
+        w_WB.append(V_WB.rotational())
+        w_WB_B.append(X_WB.rotation().inverse() @ V_WB.rotational())
+    return BodyHistory(p_WB=np.array(p_WB), roll_pitch_yaw=np.unwrap(np.array(rpy), axis=0), v_WB=np.array(v_WB),
+                       w_WB=np.array(w_WB), w_WB_B=np.array(w_WB_B))
 
 
 def wing_angle_history(handles: AerobatDiagram, plant_state: np.ndarray) -> np.ndarray:

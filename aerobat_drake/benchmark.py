@@ -53,7 +53,7 @@ def flapping_aerobat(with_aero: bool, free_floating: bool = True):
     from aerobat_drake.plant import PlantConfig, add_aerobat
 
     builder = DiagramBuilder()
-    aerobat = add_aerobat(builder, PlantConfig(free_floating=free_floating))
+    aerobat = add_aerobat(builder, PlantConfig(mount="free" if free_floating else "welded"))
     generator = builder.AddSystem(Generator())
     lengths = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
     held = builder.AddSystem(ConstantVectorSource(np.concatenate([lengths, np.zeros(6)])))

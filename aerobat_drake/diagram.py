@@ -97,14 +97,14 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
         loggers["aero_moment_B"] = LogVectorOutput(aero.get_total_moment_output_port(), builder, scenario.log_period)
     controller = None
     if scenario.control:
-        if not scenario.plant.free_floating:
-            raise ValueError("scenario.control needs a free-floating body (scenario.plant.free_floating)")
+        if scenario.plant.mount == "welded":
+            raise ValueError("scenario.control needs a body that can rotate (scenario.plant.mount is 'welded')")
         model = PredictionModel.load(scenario.prediction_model or DEFAULT_MODEL_FILE, scenario.regulators,
                                      scenario.generator)
         controller = builder.AddNamedSystem("controller", CollocationController(model, scenario.controller))
         sensor = builder.AddSystem(BodySensor(aerobat))
         reference = builder.AddSystem(make_reference_source(scenario.reference, scenario.duration))
-        builder.Connect(plant.get_state_output_port(), sensor.get_plant_state_input_port())
+        sensor.connect(builder, aerobat)
         if aero is not None:
             builder.ConnectInput(wind_input, sensor.get_wind_velocity_input_port())
         builder.Connect(sensor.GetOutputPort("body_state"), controller.body_state_input)
@@ -150,9 +150,8 @@ def set_initial_state(handles: AerobatDiagram, root_context) -> None:
     if handles.controller is None:
         handles.diagram.GetInputPort("regulator_commands").FixValue(
             root_context, np.asarray(scenario.regulator_commands, dtype=float))
-    if scenario.plant.free_floating:
-        X_WB = RigidTransform(RollPitchYaw(initial.roll_pitch_yaw), initial.position)
-        handles.aerobat.set_body_state(plant_context, X_WB, SpatialVelocity(initial.angular_velocity, initial.velocity))
+    X_WB = RigidTransform(RollPitchYaw(initial.roll_pitch_yaw), initial.position)
+    handles.aerobat.set_body_state(plant_context, X_WB, SpatialVelocity(initial.angular_velocity, initial.velocity))
 
 
 class SimulationDiverged(RuntimeError):

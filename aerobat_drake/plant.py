@@ -19,22 +19,25 @@ from kinematics.py; a link-planar point (a, b) with chordwise offset x is p_LQ =
 
 
 import dataclasses
+import math
 
 import numpy as np
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import JointActuatorIndex, PdControllerGains
+from pydrake.multibody.tree import FixedOffsetFrame, JointActuatorIndex, PdControllerGains, RevoluteJoint
 from pydrake.systems.framework import Context, DiagramBuilder
 
-from aerobat_drake.config import check_positive, check_range, validate
+from aerobat_drake.config import check_choice, check_positive, check_range, validate
 from aerobat_drake.kinematics import ArmwingGeometry, armwing_rates, solve_armwing
 from aerobat_drake.model_file import MODEL_URL, MODELS_DIR, SIDES, ModelConfig, aerobat_sdf, loop_closures
 
 REGULATOR_NAMES = tuple(f"{side}_{name}" for side, _ in SIDES for name in ("l3b", "l5a", "l5b"))
 """The six regulators in the order used by every port of this package."""
 CRANK_JOINTS = tuple(f"{side}_crank_joint" for side, _ in SIDES)
+MOUNTS = ("free", "welded", "roll_gimbal")
+"""Choices of `PlantConfig.mount`."""
 WING_BODIES = tuple(f"{side}_{part}" for side, _ in SIDES for part in ("humerus", "radius"))
 """The bodies that carry membrane (and aerodynamic strips)."""
 
@@ -45,8 +48,12 @@ class PlantConfig:
 
     time_step: float = 1e-4
     """Discrete step of the plant, s (the paper's integration step)."""
-    free_floating: bool = True
-    """False welds the body to the world (for bench tests of the linkage)."""
+    mount: str = "free"
+    """How the body is held: "free" (free flight), "welded" to the world (bench tests of the linkage), or
+    "roll_gimbal" (a wind-tunnel test stand: a revolute joint at the body's centre of mass about its own x
+    axis, held at `gimbal_pitch`; only roll is free)."""
+    gimbal_pitch: float = math.radians(-10.0)
+    """Pitch of the roll gimbal's axis, rad (Drake RollPitchYaw: −10° is 10° nose up, the paper's reference)."""
     gravity: float = 9.81
     """Magnitude of gravity along −z of W, m/s²."""
     model: ModelConfig = dataclasses.field(default_factory=ModelConfig)
@@ -63,6 +70,8 @@ class PlantConfig:
         check_positive(f"{path}.time_step", self.time_step)
         check_range(f"{path}.time_step", self.time_step, 1e-6, 1e-2)
         check_range(f"{path}.gravity", self.gravity, 0.0, 100.0)
+        check_choice(f"{path}.mount", self.mount, MOUNTS)
+        check_range(f"{path}.gimbal_pitch", self.gimbal_pitch, -math.pi / 2, math.pi / 2)
         for name in ("crank_kp", "crank_kd", "regulator_kp", "regulator_kd"):
             check_positive(f"{path}.{name}", getattr(self, name))
 
@@ -118,9 +127,15 @@ class AerobatPlant:
         self.plant.SetVelocities(plant_context, v)
 
     def set_body_state(self, plant_context: Context, X_WB: RigidTransform, V_WB: SpatialVelocity) -> None:
-        """Sets the free body's pose and spatial velocity (in W)."""
-        self.plant.SetFreeBodyPose(plant_context, self.body, X_WB)
-        self.plant.SetFreeBodySpatialVelocity(plant_context, self.body, V_WB)
+        """Sets the body's pose and spatial velocity (in W) as far as its mount allows: all of it for a free
+        body, the roll angle and roll rate (about the body's x axis) on the roll gimbal, nothing if welded."""
+        if self.config.mount == "free":
+            self.plant.SetFreeBodyPose(plant_context, self.body, X_WB)
+            self.plant.SetFreeBodySpatialVelocity(plant_context, self.body, V_WB)
+        elif self.config.mount == "roll_gimbal":
+            gimbal = self.plant.GetJointByName("roll_gimbal")
+            gimbal.set_angle(plant_context, RollPitchYaw(X_WB.rotation()).roll_angle())
+            gimbal.set_angular_rate(plant_context, float((X_WB.rotation().inverse() @ V_WB.rotational())[0]))
 
     def position_indices(self, names) -> list[int]:
         """Indices of the named joints' positions in the plant's q (and in its logged state)."""
@@ -185,8 +200,13 @@ def add_aerobat(builder: DiagramBuilder, config: PlantConfig = PlantConfig(),
     else:
         (model_instance,) = parser.AddModelsFromString(aerobat_sdf(config.model, geometry), "sdf")
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -config.gravity])
-    if not config.free_floating:
-        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("body", model_instance))
+    body = plant.GetBodyByName("body", model_instance)
+    if config.mount == "welded":
+        plant.WeldFrames(plant.world_frame(), body.body_frame())
+    elif config.mount == "roll_gimbal":
+        gimbal = plant.AddFrame(FixedOffsetFrame("gimbal_mount", plant.world_frame(),
+                                                 RigidTransform(RotationMatrix.MakeYRotation(config.gimbal_pitch))))
+        plant.AddJoint(RevoluteJoint("roll_gimbal", gimbal, body.body_frame(), [1.0, 0.0, 0.0]))
     # (GetJointActuatorIndices(model_instance) is empty before Finalize, so walk all actuators.)
     for index in range(plant.num_actuators()):
         actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(index))

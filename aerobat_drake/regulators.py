@@ -30,6 +30,9 @@ from aerobat_drake.config import ConfigError, check_interval, check_positive, ch
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
 
 _REFERENCE_STROKES = {s.name: (s.minimum, s.maximum) for s in REGULATOR_STROKES}
+CLAMP_COUNT_TOLERANCE = 1e-9
+"""How far outside its stroke a command must be to be counted as clamped, m: an optimiser's command that
+sits on a stroke end differs from it by round-off (~1e-16 m), which is clamped but not counted."""
 
 
 @dataclasses.dataclass
@@ -163,7 +166,8 @@ class RegulatorActuators(LeafSystem):
         previous = context.get_discrete_state_vector().CopyToVector()
         if np.array_equal(command, previous[:6]):
             return
-        clamped = int(np.count_nonzero((command < self._lower) | (command > self._upper)))
+        clamped = int(np.count_nonzero((command < self._lower - CLAMP_COUNT_TOLERANCE)
+                                       | (command > self._upper + CLAMP_COUNT_TOLERANCE)))
         discrete_state.set_value(np.concatenate([command, [previous[6] + clamped]]))
 
     def _calc_lengths(self, context: Context, output: BasicVector) -> None:

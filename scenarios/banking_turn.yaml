@@ -7,7 +7,7 @@ generator:
   initial_crank_angle: -1.5707963267948966
 plant:
   time_step: 1.0e-4               # s, the paper's integration step
-  free_floating: true
+  mount: free
 simulator:                        # the continuous states (regulators, Wagner lags): fixed-step RK3
   integration_scheme: runge_kutta3
   max_step_size: 1.0e-4

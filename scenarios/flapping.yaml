@@ -4,7 +4,7 @@ duration: 1.0
 aerodynamics: false
 control: false
 plant:
-  free_floating: false
+  mount: welded
   time_step: 1.0e-4
 generator:
   frequency: 10.0

@@ -34,7 +34,7 @@ def main(argv=None) -> None:
     elif DEFAULT_SCENARIO.exists():
         scenario = load_scenario(DEFAULT_SCENARIO)
     else:
-        scenario = load_scenario(data="plant: {free_floating: false}")
+        scenario = load_scenario(data="{plant: {mount: welded}, aerodynamics: false, control: false, duration: 1.0}")
     if args.duration is not None:
         scenario.duration = args.duration
     handles = build_diagram(scenario)

@@ -28,6 +28,6 @@ def test_a_non_finite_state_stops_the_run_naming_the_system_and_time(monkeypatch
         regulators_context.SetContinuousState(x)
 
     monkeypatch.setattr(diagram_module, "set_initial_state", poisoned)
-    handles = build_diagram(Scenario(duration=0.05, plant=PlantConfig(free_floating=False), aerodynamics=False, control=False))
+    handles = build_diagram(Scenario(duration=0.05, plant=PlantConfig(mount="welded"), aerodynamics=False, control=False))
     with pytest.raises(SimulationDiverged, match=r"'regulators'.*t = 0\.0"):
         simulate(handles)

@@ -35,7 +35,7 @@ def test_changed_mass_goes_into_the_plant():
 
 
 def test_wings_are_mirror_images():
-    aerobat = add_aerobat(DiagramBuilder(), PlantConfig(free_floating=False))
+    aerobat = add_aerobat(DiagramBuilder(), PlantConfig(mount="welded"))
     plant = aerobat.plant
     context = plant.CreateDefaultContext()
     aerobat.set_posture(context, 0.4, np.tile([8e-3, 12e-3, 10.5e-3], 2), 62.8)

@@ -16,8 +16,8 @@ LOW = [s.minimum for s in REGULATOR_STROKES]
 HIGH = [s.maximum for s in REGULATOR_STROKES]
 
 
-def run(duration, lengths=NOMINAL, free_floating=False, time_step=1e-4):
-    scenario = Scenario(duration=duration, plant=PlantConfig(free_floating=free_floating, time_step=time_step),
+def run(duration, lengths=NOMINAL, mount="welded", time_step=1e-4):
+    scenario = Scenario(duration=duration, plant=PlantConfig(mount=mount, time_step=time_step),
                         aerodynamics=False, control=False,
                         initial=InitialCondition(regulator_lengths=list(lengths)), regulator_commands=list(lengths))
     handles = build_diagram(scenario)
@@ -102,7 +102,7 @@ def momentum_history(handles, log):
 
 @pytest.fixture(scope="module")
 def free_fall_runs():
-    return {dt: run(0.2, free_floating=True, time_step=dt) for dt in (1e-4, 5e-5)}
+    return {dt: run(0.2, mount="free", time_step=dt) for dt in (1e-4, 5e-5)}
 
 
 def test_free_floating_centre_of_mass_falls_with_g(free_fall_runs):

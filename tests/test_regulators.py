@@ -82,7 +82,7 @@ def test_plant_prismatic_joint_follows_the_servo():
     command = NOMINAL.copy()
     command[1] += 2e-3  # left L5a
     command[5] -= 1e-3  # right L5b
-    scenario = Scenario(duration=0.08, plant=PlantConfig(free_floating=False), aerodynamics=False, control=False,
+    scenario = Scenario(duration=0.08, plant=PlantConfig(mount="welded"), aerodynamics=False, control=False,
                         initial=InitialCondition(regulator_lengths=list(NOMINAL)),
                         regulator_commands=list(command))
     handles = build_diagram(scenario)
@@ -99,7 +99,7 @@ def test_plant_prismatic_joint_follows_the_servo():
 def test_plant_joint_stops_at_the_stroke_limit():
     command = NOMINAL.copy()
     command[0] = 0.05  # left L3b, far beyond its stroke
-    scenario = Scenario(duration=0.15, plant=PlantConfig(free_floating=False), aerodynamics=False, control=False,
+    scenario = Scenario(duration=0.15, plant=PlantConfig(mount="welded"), aerodynamics=False, control=False,
                         initial=InitialCondition(regulator_lengths=list(NOMINAL)),
                         regulator_commands=list(command))
     handles = build_diagram(scenario)
@@ -147,3 +147,11 @@ def test_sampled_commands_are_counted_once_per_sample():
     simulator.AdvanceTo(5.5 * period)
     context = regulators.GetMyContextFromRoot(simulator.get_context())
     assert regulators.get_clamp_count_output_port().Eval(context)[0] == 1 + 1 + 2
+
+
+def test_round_off_at_a_stroke_end_is_not_counted():
+    command = NOMINAL.copy()
+    command[0] = REGULATOR_STROKES[0].maximum * (1 + 1e-15)  # an optimiser's command on the bound
+    command[2] = REGULATOR_STROKES[2].maximum + 1e-6          # one micrometre beyond: a real clamp
+    _, x, clamps = run_regulators(command, duration=0.01)
+    assert clamps == 1
