@@ -116,11 +116,12 @@ _EIGENVALUE_FLOOR = 1e-8
 
 
 def _whitening(hessian: np.ndarray, at_bound: np.ndarray):
-    """The QP's Hessian in whitened variables: (T_F, Q) with σ_F = T_F w_F for the variables F not at a
-    bound (`at_bound`: boolean mask), σ_B = w_B for the others, and Q the Hessian in w, positive definite.
+    """The QP's Hessian in whitened variables: (T_F, d_B, Q) with σ_F = T_F w_F for the variables F not at
+    a bound (`at_bound`: boolean mask), σ_B = d_B ⊙ w_B for the others, and Q the Hessian in w, positive
+    definite.
 
-    Q's free block is the identity (T_Fᵀ H_FF T_F = I), its coupling block T_Fᵀ H_FB, its bound block H_BB:
-    the QP of `hessian` itself where that is positive definite. Near a solution with active bounds the
+    Q's free block is the identity (T_Fᵀ H_FF T_F = I), its coupling block T_Fᵀ H_FB D_B, its bound block
+    D_B H_BB D_B with a unit diagonal: the QP of `hessian` itself where that is positive definite. Near a solution with active bounds the
     program's reduced Hessian is positive definite on the free variables only, and changing it there
     would turn Newton's quadratic convergence into a linear one; so where H is not positive definite,
     H_FF keeps its value if it is (T_F from its Cholesky factor) and otherwise has its eigenvalues replaced
@@ -149,7 +150,13 @@ def _whitening(hessian: np.ndarray, at_bound: np.ndarray):
             replacement = coupling.T @ coupling
             replacement.flat[::bound.size + 1] += np.maximum(np.abs(np.diagonal(hessian)[bound]), floor)
             q[np.ix_(bound, bound)] = replacement
-    return t_free, q
+        # Unit curvature for the variables at a bound too (σ_B = d_B w_B), should the QP release them.
+        d_bound = 1.0 / np.sqrt(np.diagonal(q)[bound])
+        q[:, bound] *= d_bound
+        q[bound, :] *= d_bound[:, None]
+    else:
+        d_bound = np.zeros(0)
+    return t_free, d_bound, q
 
 
 def _realtime_section():
@@ -839,7 +846,7 @@ class CollocationSQP(_HorizonProgram):
         linearised lengths `length_offsets` + `length_rows` σ (m) within their strokes. Returns (σ, the
         solver's result).
 
-        Its variables are w = [T_F⁻¹σ_F, σ_B] (:func:`_whitening`, which also makes H positive definite):
+        Its variables are w = [T_F⁻¹σ_F, σ_B/d_B] (:func:`_whitening`, which also makes H positive definite):
         the variables F not at a bound are whitened (an identity Hessian block, which the solvers'
         quasi-Newton methods start from: Drake passes them no Hessian, and the free block is where Newton's
         step lives), the variables B at a bound keep their bounds as simple bounds (SNOPT holds them
@@ -847,19 +854,24 @@ class CollocationSQP(_HorizonProgram):
         those within `_STROKE_MARGIN` of a stroke at the start, and all of them if the solution violates
         one (then solved again).
         """
-        free = np.flatnonzero(~at_bound)
+        free, bound = np.flatnonzero(~at_bound), np.flatnonzero(at_bound)
         lower = np.maximum(lower, -self._step_limit)
         upper = np.minimum(upper, self._step_limit)
-        t_free, q = _whitening(h, at_bound)
+        t_free, d_bound, q = _whitening(h, at_bound)
         linear = g.copy()
         linear[free] = t_free.T @ g[free]
+        linear[bound] *= d_bound
         self.cost.evaluator().UpdateCoefficients(q, linear, 0.0, is_convex=True)
-        self.bounds.evaluator().set_bounds(np.where(at_bound, lower, -np.inf), np.where(at_bound, upper, np.inf))
+        scale = np.ones(h.shape[0])
+        scale[bound] = d_bound
+        self.bounds.evaluator().set_bounds(np.where(at_bound, lower / scale, -np.inf),
+                                           np.where(at_bound, upper / scale, np.inf))
         free_rows = np.zeros((free.size, h.shape[0]))
         free_rows[:, free] = t_free
         self.free_bounds.evaluator().UpdateCoefficients(free_rows, lower[free], upper[free])
         rows = length_rows.copy()
         rows[:, free] = length_rows[:, free] @ t_free
+        rows[:, bound] *= d_bound
         low = self._length_min - length_offsets
         high = self._length_max - length_offsets
         selected = (low > -_STROKE_MARGIN) | (high < _STROKE_MARGIN)
@@ -873,6 +885,7 @@ class CollocationSQP(_HorizonProgram):
             violated = ~selected & ((lengths < low - 1e-9) | (lengths > high + 1e-9))
             if not (result.is_success() and np.any(violated)):
                 w[free] = t_free @ w[free]
+                w[bound] *= d_bound
                 return w, result
             selected[:] = True
 
