@@ -735,26 +735,24 @@ class CollocationSQP(_HorizonProgram):
         self._np = nu * n + 1  # 𝒫 = [Ω_1 … Ω_n, t_f]
         self._scale = np.concatenate([np.full(nu * n, _COMMAND_SCALE), [_QP_HORIZON_SCALE]])
         prog = self.prog = MathematicalProgram()
-        # The QP's variables w are the step of 𝒫 in the units of its scale (Ω in mm, t_f in 10 ms), whitened
-        # by the Hessian: δ𝒫 = s ⊙ (T w) with Tᵀ H T = I. Its cost ½|w|² + gᵀw has an exact identity Hessian,
-        # which the solvers' quasi-Newton methods start from (Drake passes them no Hessian), so that they
-        # solve each QP in a few iterations; the bounds of 𝒫 become linear constraints on w.
+        # The QP's variables w: the step of 𝒫 in the units of its scale s (Ω in mm, t_f in 10 ms: IPOPT
+        # ignores Drake's variable scaling), whitened where free (_solve_step); their bounds are updated
+        # per QP, and so are the rows of the linear constraints (Drake keeps no constraint without rows:
+        # they start with one empty row).
         self.step = prog.NewContinuousVariables(self._np, "w")
         self.bounds = prog.AddBoundingBoxConstraint(np.full(self._np, -np.inf), np.full(self._np, np.inf), self.step)
         self.bounds.evaluator().set_description("strokes and horizon bounds of the variables at a bound")
-        # (Drake does not add a constraint without rows: they start with one empty row.)
         self.free_bounds = prog.AddLinearConstraint(np.zeros((1, self._np)), [-np.inf], [np.inf], self.step)
         self.free_bounds.evaluator().set_description("strokes and horizon bounds of the free variables")
         self.state_strokes = prog.AddLinearConstraint(np.zeros((1, self._np)), [-np.inf], [np.inf], self.step)
         self.state_strokes.evaluator().set_description("regulator_length_strokes (linearised)")
         self.cost = prog.AddQuadraticCost(np.eye(self._np), np.zeros(self._np), 0.0, self.step, is_convex=True)
         self.cost.evaluator().set_description("quadratic model of the Lagrangian along the linearised defects")
-        self._step_options = _solver_options(config)
-        self._step_options.SetOption(SnoptSolver.id(), "Scale option", 0)  # the QP is scaled already
-        self._step_options.SetOption(SnoptSolver.id(), "Major print level", 0)
-        self._step_options.SetOption(SnoptSolver.id(), "Minor print level", 0)
-        self.options = self._step_options
-        self._identity, self._zero = np.eye(self._np), np.zeros(self._np)
+        self.options = _solver_options(config)
+        self.options.SetOption(SnoptSolver.id(), "Scale option", 0)  # the QP is scaled already
+        self.options.SetOption(SnoptSolver.id(), "Major print level", 0)
+        self.options.SetOption(SnoptSolver.id(), "Minor print level", 0)
+        self._zero = np.zeros(self._np)
         self._curvature_time = 0.0  # wall time of the last Hessian evaluation (for the time budget only)
         limits = np.asarray(config.sqp_step_limits, dtype=float)
         self._step_limit = np.concatenate([np.full(nu * n, limits[0]), [limits[1]]]) / self._scale
@@ -893,7 +891,8 @@ class CollocationSQP(_HorizonProgram):
         """One SQP iteration from 𝒴̄ = `x`.
 
         `curvature` is the constraint part of the reduced Hessian ∇²(λᵀd) (in 𝒫) of an earlier iteration
-        to use instead of evaluating it at `x` (None: evaluate it).
+        to use instead of evaluating it at `x` (None: evaluate it; held, its coupling with the step that
+        corrects the defects is dropped).
 
         Returns (the new iterate, the defects at `x` scaled by the typical magnitudes of Y, the scaled step
         max|δ𝒫_i|/s_i, the QP's result, the curvature used).
