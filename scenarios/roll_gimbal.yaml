@@ -12,3 +12,6 @@ initial:
   roll_pitch_yaw: [0.0, -0.17453292519943295, 0.0]
   velocity: [0.0, 0.0, 0.0]
   regulator_lengths: [0.00671, 0.01118, 0.01, 0.00671, 0.01118, 0.01]
+controller:
+  # The stand holds pitch, so the controller tracks roll alone (the pitch and pitch-rate weights are 0).
+  weights: [100.0, 0.0, 0.01, 0.0, 0.01]

@@ -69,3 +69,39 @@ def test_full_banking_turn_meets_the_papers_flight():
     # the right, a turn toward it is clockwise seen from above, i.e. a negative change of course and yaw.
     assert -metrics["course_change_deg"] >= 45 and metrics["yaw_change_deg"] < 0
     assert -0.5 <= metrics["displacement_m"][2] <= 2.5
+
+
+@pytest.fixture(scope="module")
+def roll_stand_run():
+    from pathlib import Path
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "roll_gimbal.yaml")
+    scenario.duration = 2.0
+    handles = build_diagram(scenario)
+    result = simulate(handles)
+    context = result.simulator.get_context()
+    logs = {name: logger.FindLog(context) for name, logger in handles.loggers.items()}
+    return handles, logs, banking_turn_metrics(handles, logs, result.wall_time, 0)
+
+
+def test_roll_stand_tracks_the_bank_with_an_asymmetric_gait(roll_stand_run):
+    """On the roll test stand (pitch held, 2 m/s stream) the controller tracks the 15° roll step within the
+    paper's accuracy, with a symmetric gait before the bank and an asymmetric one during it."""
+    handles, logs, metrics = roll_stand_run
+    assert metrics["roll_rms_error_deg"] <= 3.0
+    assert metrics["roll_max_abs_error_deg"] <= 8.0
+    assert metrics["mpc"]["failures"] == 0
+    t = logs["regulator_state"].sample_times()
+    lengths = logs["regulator_state"].data().T[:, :6]
+    before, during = t < 1.0, (t >= 1.3) & (t < 2.0)
+    np.testing.assert_allclose(lengths[before, :3], lengths[before, 3:], atol=1e-6)
+    assert np.max(np.abs(lengths[during, :3] - lengths[during, 3:])) > 0.5e-3
+
+
+def test_roll_stand_holds_everything_but_roll(roll_stand_run):
+    handles, logs, _ = roll_stand_run
+    body = body_history(handles, logs["plant_state"].data())
+    np.testing.assert_allclose(body.p_WB, 0.0, atol=1e-12)
+    np.testing.assert_allclose(body.roll_pitch_yaw[:, 1], handles.scenario.plant.gimbal_pitch, atol=1e-9)
+    np.testing.assert_allclose(body.roll_pitch_yaw[:, 2], 0.0, atol=1e-9)
+    assert np.ptp(body.roll_pitch_yaw[:, 0]) > np.radians(10)
