@@ -38,8 +38,6 @@ REGULATOR_NAMES = tuple(f"{side}_{name}" for side, _ in SIDES for name in ("l3b"
 CRANK_JOINTS = tuple(f"{side}_crank_joint" for side, _ in SIDES)
 MOUNTS = ("free", "welded", "roll_gimbal")
 """Choices of `PlantConfig.mount`."""
-WING_BODIES = tuple(f"{side}_{part}" for side, _ in SIDES for part in ("humerus", "radius"))
-"""The bodies that carry membrane (and aerodynamic strips)."""
 
 
 @dataclasses.dataclass

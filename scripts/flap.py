@@ -11,7 +11,6 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
 
 from aerobat_drake.analysis import max_loop_closure_gap, wing_angle_history
 from aerobat_drake.diagram import build_diagram, simulate
