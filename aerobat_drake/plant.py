@@ -36,6 +36,8 @@ from aerobat_drake.model_file import MODEL_URL, MODELS_DIR, SIDES, ModelConfig, 
 REGULATOR_NAMES = tuple(f"{side}_{name}" for side, _ in SIDES for name in ("l3b", "l5a", "l5b"))
 """The six regulators in the order used by every port of this package."""
 CRANK_JOINTS = tuple(f"{side}_crank_joint" for side, _ in SIDES)
+WING_BODIES = tuple(f"{side}_{part}" for side, _ in SIDES for part in ("humerus", "radius"))
+"""The bodies that carry membrane (and aerodynamic strips)."""
 MOUNTS = ("free", "welded", "roll_gimbal")
 """Choices of `PlantConfig.mount`."""
 
