@@ -661,6 +661,32 @@ class IndicialAero(LeafSystem):
                               air.alpha_hat.copy(), speed.copy())
 
 
+def periodic_lag_response(A: np.ndarray, forcing: np.ndarray, dt: float) -> np.ndarray:
+    """The periodic solution of the lag states along a periodic motion sampled at n equal steps dt.
+
+    Solves ξ̇ = A(t) ξ + b(t) with ξ(T) = ξ(0) for the trapezoidal discretisation of the samples
+    A (n, m, m) and b = `forcing` (n, m) (e.g. `state_space(context)`'s A and B·y1 at each sample): the
+    monodromy matrix Φ of one period gives ξ_0 = (I − Φ)⁻¹ c. Returns ξ_k, (n, m).
+    """
+    n, nx = forcing.shape
+    eye = np.eye(nx)
+    steps = []
+    phi, c = eye.copy(), np.zeros(nx)
+    for k in range(n):
+        j = (k + 1) % n
+        left = np.linalg.inv(eye - 0.5 * dt * A[j])
+        m = left @ (eye + 0.5 * dt * A[k])
+        d = left @ (0.5 * dt * (forcing[k] + forcing[j]))
+        steps.append((m, d))
+        phi, c = m @ phi, m @ c + d
+    xi = np.zeros((n, nx))
+    xi[0] = np.linalg.solve(eye - phi, c)
+    for k in range(n - 1):
+        m, d = steps[k]
+        xi[k + 1] = m @ xi[k] + d
+    return xi
+
+
 def add_indicial_aero(builder: DiagramBuilder, plant: MultibodyPlant, config: AeroConfig | None = None,
                       strips: StripGeometry | None = None, connect_forces: bool = True,
                       geometry: ArmwingGeometry = ArmwingGeometry()) -> IndicialAero:

@@ -63,6 +63,7 @@ from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, Ini
 from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from aerobat_drake.aero import periodic_lag_response
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
 
 NUM_REGULATORS = 6
@@ -989,7 +990,7 @@ class FullModelMoments:
             set_sample(k)
             ss = aero.state_space(ac)
             A[k], forcing[k] = ss.A, ss.B @ ss.y1
-        xi = _periodic_trapezoid(A, forcing, self.period / n)
+        xi = periodic_lag_response(A, forcing, self.period / n)
         moments = np.zeros((n, 3))
         for k in range(n):
             set_sample(k)
@@ -1062,27 +1063,6 @@ def sample_points(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MA
                 x[j] = config.joint_reach * (end - nominal[j]) if sign else 0.0
             points.append(x)
     return points
-
-
-def _periodic_trapezoid(A: np.ndarray, forcing: np.ndarray, dt: float) -> np.ndarray:
-    """Periodic solution ξ_k (k = 0..n−1, ξ_n = ξ_0) of ξ̇ = A(t)ξ + b(t) by the trapezoidal rule."""
-    n, nx = forcing.shape
-    eye = np.eye(nx)
-    steps = []
-    phi, c = eye.copy(), np.zeros(nx)
-    for k in range(n):
-        j = (k + 1) % n
-        left = np.linalg.inv(eye - 0.5 * dt * A[j])
-        m = left @ (eye + 0.5 * dt * A[k])
-        d = left @ (0.5 * dt * (forcing[k] + forcing[j]))
-        steps.append((m, d))
-        phi, c = m @ phi, m @ c + d
-    xi = np.zeros((n, nx))
-    xi[0] = np.linalg.solve(eye - phi, c)
-    for k in range(n - 1):
-        m, d = steps[k]
-        xi[k + 1] = m @ xi[k] + d
-    return xi
 
 
 def identify(sampler: FullModelMoments | None = None) -> tuple[PredictionModel, dict]:

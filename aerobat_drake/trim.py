@@ -3,9 +3,9 @@
 `cycle_average` prescribes the gait (kinematics.py: the crank at the generator's frequency, regulators
 held, both wings alike) on a body that moves at a constant horizontal velocity U along +x of W with a
 fixed pitch and no rotation, and returns the aerodynamic force and moment averaged over one flap cycle of
-the *periodic* response of the Wagner states: over each of the cycle's samples the state-space form of
-IndicialAero (ξ̇ = A_ξ ξ + B_ξ y1) is held and stepped exactly by its matrix exponential, and the periodic
-initial state comes from the monodromy matrix, ξ0 = (I − Φ)⁻¹ γ.
+the *periodic* response of the Wagner states: the state-space form of IndicialAero (ξ̇ = A_ξ ξ + B_ξ y1) at
+the cycle's samples, discretised by the trapezoidal rule, and the periodic initial state from the monodromy
+matrix (aero.periodic_lag_response).
 
 `trim` is the small optimisation that the banking turn starts from: over the forward speed U, the body
 pitch θ and the three regulator lengths (the same on both wings), it minimises the cycle-averaged
@@ -27,12 +27,12 @@ import math
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 import scipy.optimize
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.math import SpatialVelocity
 
-from aerobat_drake.aero import ROBOT_BODY_INDEX, AeroConfig, IndicialAero, PrescribedFlapping, robot_strip_geometry
+from aerobat_drake.aero import (ROBOT_BODY_INDEX, AeroConfig, IndicialAero, PrescribedFlapping, periodic_lag_response,
+                                robot_strip_geometry)
 from aerobat_drake.config import check_interval, check_length, check_positive
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
 from aerobat_drake.model_file import ModelConfig
@@ -68,39 +68,30 @@ def cycle_average(config: AeroConfig, motion: PrescribedFlapping, speed: float, 
     """The periodic response's cycle averages for the gait `motion` at speed U (m/s) and pitch (rad)."""
     X_WB0 = RigidTransform(RotationMatrix.MakeYRotation(pitch), np.zeros(3))
     motion.X_WB0, motion.V_WB = X_WB0, SpatialVelocity(np.zeros(3), [speed, 0.0, 0.0])
-    samples = len(motion.sample_times)
     aero = IndicialAero(robot_strip_geometry(config.strips, ROBOT_BODY_INDEX), config, motion.mass_model)
     context = aero.CreateDefaultContext()
-    n = 2 * aero.strips.count
-    dt = motion.period / samples
-    steps, inputs = [], []
-    for t in motion.sample_times:
+
+    def set_inputs(t):
         context.SetTime(t)
         poses, velocities = motion(t)
         aero.get_body_poses_input_port().FixValue(context, poses)
         aero.get_body_spatial_velocities_input_port().FixValue(context, velocities)
+
+    matrices, forcing = [], []
+    for t in motion.sample_times:
+        set_inputs(t)
         ss = aero.state_space(context)
-        augmented = np.zeros((n + 1, n + 1))
-        augmented[:n, :n] = ss.A
-        augmented[:n, n] = ss.B @ ss.y1
-        step = scipy.linalg.expm(augmented * dt)
-        steps.append((step[:n, :n], step[:n, n]))
-        inputs.append((poses, velocities))
-    monodromy, particular = np.eye(n), np.zeros(n)
-    for phi, gamma in steps:
-        monodromy, particular = phi @ monodromy, phi @ particular + gamma
-    xi = np.linalg.solve(np.eye(n) - monodromy, particular)
+        matrices.append(ss.A)
+        forcing.append(ss.B @ ss.y1)
+    xi = periodic_lag_response(np.array(matrices), np.array(forcing), motion.period / len(motion.sample_times))
     R_WB = X_WB0.rotation().matrix()
     forces, moments, alphas = [], [], []
-    for t, (poses, velocities), (phi, gamma) in zip(motion.sample_times, inputs, steps):
-        context.SetTime(t)
-        aero.get_body_poses_input_port().FixValue(context, poses)
-        aero.get_body_spatial_velocities_input_port().FixValue(context, velocities)
-        context.SetContinuousState(xi)
+    for t, xi_k in zip(motion.sample_times, xi):
+        set_inputs(t)
+        context.SetContinuousState(xi_k)
         forces.append(R_WB @ aero.get_total_force_output_port().Eval(context))
         moments.append(aero.get_total_moment_output_port().Eval(context))
         alphas.append(aero.get_strip_output_port("strip_angle_of_attack").Eval(context))
-        xi = phi @ xi + gamma
     forces, moments = np.array(forces), np.array(moments)
     return CycleAverage(speed=speed, pitch=pitch, thrust=float(forces[:, 0].mean()), lift=float(forces[:, 2].mean()),
                         side_force=float(forces[:, 1].mean()), pitch_moment=float(moments[:, 1].mean()),

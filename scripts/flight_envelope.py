@@ -3,9 +3,9 @@
 The wings follow the prescribed gait of kinematics.py (10 Hz crank, nominal regulators) while the body
 moves at a fixed horizontal velocity U along world x with a fixed pitch (nose-up positive, degrees at
 this edge only); there is no body rotation. For each high-α model of aero.py the periodic response of
-the Wagner states over one flap cycle is solved exactly for the sampled gait (ξ_{k+1} = Φ_k ξ_k + γ_k
-with the zero-order-hold exponential of the system's own A_ξ, B_ξ·y1 over each sample interval, and the
-periodic initial state from the monodromy matrix), then the forces are averaged over the cycle:
+the Wagner states over one flap cycle is solved for the sampled gait (the trapezoidal rule on the system's
+own A_ξ, B_ξ·y1 at the samples, and the periodic initial state from the monodromy matrix:
+aerobat_drake.trim.cycle_average), then the forces are averaged over the cycle:
 
     thrust  = mean force along the flight path (+x of W; negative: net drag)
     lift    = mean vertical force (+z of W), compared with the weight m·g (m = 23.67 g)

@@ -1,0 +1,37 @@
+"""The trim routine: the periodic lag response against a closed form, the cycle averages' symmetry."""
+
+import math
+
+import numpy as np
+import pytest
+
+from aerobat_drake.aero import AeroConfig, PrescribedFlapping, periodic_lag_response
+from aerobat_drake.trim import cycle_average
+
+
+def test_periodic_lag_response_of_a_forced_first_order_lag():
+    """ξ̇ = −a ξ + b cos ωt has the periodic solution b (a cos ωt + ω sin ωt) / (a² + ω²)."""
+    a, b, omega, n = 30.0, 2.0, 2 * math.pi * 10, 400
+    dt = 2 * math.pi / omega / n
+    t = dt * np.arange(n)
+    A = np.tile([[[-a, 0.0], [0.0, -2 * a]]], (n, 1, 1))
+    forcing = np.stack([b * np.cos(omega * t), np.full(n, 3.0)], axis=1)
+    xi = periodic_lag_response(A, forcing, dt)
+    exact = b * (a * np.cos(omega * t) + omega * np.sin(omega * t)) / (a**2 + omega**2)
+    np.testing.assert_allclose(xi[:, 0], exact, atol=1e-4 * b / omega)  # trapezoid: O((ω dt)²)
+    np.testing.assert_allclose(xi[:, 1], 3.0 / (2 * a), rtol=1e-12)     # constant forcing: the steady state
+
+
+@pytest.fixture(scope="module")
+def nominal_average():
+    return cycle_average(AeroConfig(), PrescribedFlapping(samples=120), 2.0, math.radians(-10.0))
+
+
+def test_mirror_symmetric_gait_has_no_mean_side_force(nominal_average):
+    assert abs(nominal_average.side_force) < 1e-9 * abs(nominal_average.lift)
+
+
+def test_cycle_average_does_not_depend_on_the_sampling_once_resolved(nominal_average):
+    fine = cycle_average(AeroConfig(), PrescribedFlapping(samples=360), 2.0, math.radians(-10.0))
+    for name in ("thrust", "lift", "pitch_moment"):
+        assert getattr(fine, name) == pytest.approx(getattr(nominal_average, name), rel=0.03, abs=1e-3)
