@@ -12,11 +12,19 @@ e_s along the span, e_n the wing normal; all fixed in the strip's body):
   component is dropped, strip theory); speed U = √(u_c² + u_n²); angle of attack α = atan2(−u_n, u_c) in
   (−π, π] (α > 0: the air meets the wing from its −e_n side, i.e. from below on a level wing moving
   forward).
-* flow from the trailing edge (|α| > π/2) is treated as a reversed flat membrane: the force laws use
-  α_w = α − π·round(α/π) ∈ [−π/2, π/2] (the membrane is fore-aft symmetric in this model), so that
-  reversing the air-relative velocity reverses the whole force.
-* the high-α model (`AeroConfig.high_alpha_model`) gives the quasi-steady 2-D lift coefficient
-  c_qs(α_w); the circulatory model is driven by the equivalent angle α̂ = c_qs/a0:
+* flow from the trailing edge (|α| > π/2) is treated as a reversed flat membrane: the drag and every
+  lift law but "normal_velocity" use α_w = α − π·round(α/π) ∈ [−π/2, π/2] (the membrane is fore-aft
+  symmetric in this model), so that reversing the air-relative velocity reverses the whole force.
+* the high-α model (`AeroConfig.high_alpha_model`) gives the quasi-steady 2-D lift coefficient c_qs;
+  the circulatory model is driven by the equivalent angle α̂ = c_qs/a0:
+    "normal_velocity"  c_qs = a0·sin α, i.e. α̂ = −u_n/U   (default: the Aerobat group's law, the paper's
+                  model. Their Wagner/lifting-line code drives each strip's circulation with the normal
+                  velocity over the speed, w/U, rather than with an angle, so its quasi-steady lift is
+                  a0 sin α ⟂ v. It is unphysical away from small α: bounded by a0 but largest broadside
+                  (C_L = 2π at α = 90°, where a plate makes no lift), and, being a function of the normal
+                  velocity alone, it is not reversed with the flow (α → α + π leaves the lift force as
+                  it is) — as in the group's code, which does not treat reversed flow. It is continuous
+                  at |α| = 90°, where the α_w laws jump.)
     "linear"      c_qs = a0·α_w                         (classical, unbounded: 2πα at α = 80° is 8.8)
     "limited"     c_qs = clip(a0·α_w, ±cl_max)          (attached flow up to the stall angle cl_max/a0)
     "flat_plate"  c_qs = cl_max·sin 2α_w                (flat plate; cl_max = a0/2 is C_N = 2π sin α)
@@ -40,7 +48,7 @@ e_s along the span, e_n the wing normal; all fixed in the strip's body):
   The downwash is computed from the actual circulation Γ and reduces the strip's lift by a0·w/U
   (the attached-flow slope) for every high-α model. With `lifting_line = False` each strip is 2-D.
   Classical lifting line over-predicts the lift of wings with aspect ratio below about 4; the Aerobat's
-  wing has AR ≈ 3.6. It also assumes the fixed planform of the extended wing (the table's Glauert
+  wing has AR ≈ 3.6. It also assumes the fixed planform of the extended wing (its Glauert
   angles, span 0.414 m) while the real wing folds on the upstroke [A].
 * force at Q: lift ρ·U·Γ·Δy perpendicular to v in the chord–normal plane, along
   e_L = (−u_n e_c + u_c e_n)/U; drag ½ρU²·c·Δy·C_D(|α_w|) along −v, with the quasi-steady fit
@@ -52,15 +60,16 @@ y1 = α̂ (the strips' equivalent angles of attack) and y2 = the strips' lifts; 
 through the strip speeds U(t) (`IndicialAero.state_space`). Drag and the force directions are a static
 map of the kinematics added to y2.
 
-Robot layout [A where the reference is silent]: strip k of a wing at spanwise position y_k rides on its
-bone at distance d = y − `humerus_root` (25 mm) from the shoulder P5 along the bone line P5→P6 (humerus)
-or d = y − `radius_root` (75 mm) from the elbow P6 along the radius's planar (1, 0); its quarter-chord
-point lies a chordwise distance `quarter_chord_aft` behind the wing plane (x = −x_qc); chord along body
-x, span e_s along the bone (outward), normal e_n the in-plane perpendicular (up on a level wing, on both
-wings). Frames as in plant.py: link frame L at the pivot, p_LQ = (x, s·a, b) for link-planar (a, b).
+Robot layout: the strips come from the wing planform (planform.py, the group's rule [S]): strip k of a
+wing rides on its segment's bone (humerus: 2 strips, radius: 6) at its distance d from the segment's
+root along the bone (the shoulder P5 along the bone line P5→P6, the elbow P6 along the radius's planar
+(1, 0)); its force point Q lies dc_x = x_front − c/4 forward of the bone line, i.e. at body x = wing
+plane + dc_x (the reversed planform, the default: 58–62 mm ahead at the root, 88 mm behind at the tip);
+chord along body x, span e_s along the bone (outward), normal e_n the in-plane perpendicular (up on a
+level wing, on both wings). Frames as in plant.py: link frame L at the pivot, p_LQ = (x, s·a, b) for
+link-planar (a, b). The strips' Glauert angles use the extended wing's span, 0.414 m.
 
-High-α default [A]: "flat_plate" with cl_max = π (the linear model at small α, bounded beyond).
-scripts/flight_envelope.py compares the choices over forward speed and pitch for the nominal gait.
+scripts/flight_envelope.py compares the lift laws over forward speed and pitch for the nominal gait.
 
 Air density: default 1.225 kg/m³ (sea level); the Aerobat group's models used 1.0.
 """
@@ -80,74 +89,25 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce_, MultibodyPla
 from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, ValueProducer
 
-from aerobat_drake.config import (ConfigError, check_choice, check_length, check_nonnegative, check_positive,
-                                  check_range, validate)
+from aerobat_drake.config import ConfigError, check_choice, check_length, check_positive, check_range, validate
 from aerobat_drake.kinematics import (NOMINAL_REGULATOR_LENGTHS, REFERENCE_CRANK_ANGLE, ArmwingGeometry,
                                       armwing_rates, sweep_crank_cycle)
 from aerobat_drake.model_file import SIDES, ModelConfig
+from aerobat_drake.planform import WingPlanform
 
 _MM = 1e-3
 _DEG = math.pi / 180.0
 
-HIGH_ALPHA_MODELS = ("linear", "limited", "flat_plate", "fitted")
+HIGH_ALPHA_MODELS = ("normal_velocity", "linear", "limited", "flat_plate", "fitted")
 """Choices of `AeroConfig.high_alpha_model`; see the module docstring."""
 
 _AppliedForce = ExternallyAppliedSpatialForce_[float]
 
 
 @dataclasses.dataclass
-class StripConfig:
-    """The strips of the left wing (the right wing is its mirror image), metres; the reference's table."""
-
-    span: float = 0.414
-    """Tip-to-tip span b of the extended wing, m; sets the Glauert angles θ = arccos(2y/b)."""
-    spanwise_position: list[float] = dataclasses.field(default_factory=lambda: [
-        v * _MM for v in (37.5, 62.5, 86.0, 108.0, 130.0, 152.0, 174.0, 196.0)])
-    """Spanwise position y of each strip's centre from the body's centre line, m."""
-    chord: list[float] = dataclasses.field(default_factory=lambda: [
-        v * _MM for v in (166.2, 180.4, 192.6, 165.0, 137.3, 109.7, 69.4, 23.1)])
-    """Chord of each strip, m."""
-    quarter_chord_aft: list[float] = dataclasses.field(default_factory=lambda: [
-        v * _MM for v in (25.2, 28.2, 33.8, 51.6, 69.3, 87.1, 95.3, 99.1)])
-    """Chordwise position x_qc of each strip's quarter-chord point behind the wing plane, m."""
-    width: list[float] = dataclasses.field(default_factory=lambda: [
-        v * _MM for v in (25.0, 25.0, 22.0, 22.0, 22.0, 22.0, 22.0, 22.0)])
-    """Spanwise width Δy of each strip, m."""
-    bone: list[str] = dataclasses.field(default_factory=lambda: ["humerus"] * 2 + ["radius"] * 6)
-    """The bone ("humerus" or "radius") each strip rides on."""
-    humerus_root: float = 25.0 * _MM
-    """Spanwise position of the shoulder for the humerus strips: d = y − humerus_root along P5→P6, m [A]."""
-    radius_root: float = 75.0 * _MM
-    """Spanwise position of the elbow for the radius strips: d = y − radius_root along the radius, m [A]."""
-
-    def validate(self, path: str) -> None:
-        check_positive(f"{path}.span", self.span)
-        n = len(self.spanwise_position)
-        if n == 0:
-            raise ConfigError(f"{path}.spanwise_position is empty: a wing needs at least one strip")
-        for name in ("chord", "quarter_chord_aft", "width"):
-            check_length(f"{path}.{name}", getattr(self, name), n)
-        if len(self.bone) != n:
-            raise ConfigError(f"{path}.bone = {self.bone!r} is invalid: must name a bone for each of the {n} strips")
-        for i, (y, c, dy, bone) in enumerate(zip(self.spanwise_position, self.chord, self.width, self.bone)):
-            check_range(f"{path}.spanwise_position[{i}]", y, 0.0, 0.5 * self.span * (1 - 1e-9))
-            check_positive(f"{path}.chord[{i}]", c)
-            check_positive(f"{path}.width[{i}]", dy)
-            check_choice(f"{path}.bone[{i}]", bone, ("humerus", "radius"))
-            root = self.humerus_root if bone == "humerus" else self.radius_root
-            check_range(f"{path}.spanwise_position[{i}]", y, root, 0.5 * self.span)
-        for i, x in enumerate(self.quarter_chord_aft):
-            check_nonnegative(f"{path}.quarter_chord_aft[{i}]", x)
-        check_nonnegative(f"{path}.humerus_root", self.humerus_root)
-        check_nonnegative(f"{path}.radius_root", self.radius_root)
-
-
-@dataclasses.dataclass
 class AeroConfig:
     """Σ_Aero: strip layout, Wagner and lifting-line settings, force laws and air density."""
 
-    strips: StripConfig = dataclasses.field(default_factory=StripConfig)
-    """The robot's strip table (used by `robot_strip_geometry`; a plain wing brings its own strips)."""
     air_density: float = 1.225
     """ρ, kg/m³ (sea level; the Aerobat group used 1.0)."""
     lift_slope: float = 2.0 * math.pi
@@ -163,10 +123,10 @@ class AeroConfig:
     fourier_terms: typing.Optional[int] = None
     """Number of Fourier terms of Γ(θ) over the whole span, at most the number of strips; None: one per
     strip (16 on the robot), so that the lifting line is solved exactly at the strips (collocation)."""
-    high_alpha_model: str = "flat_plate"
-    """One of HIGH_ALPHA_MODELS: "linear", "limited", "flat_plate", "fitted" (module docstring). Default
-    "flat_plate" [A]: it equals the linear model at small α and stays bounded (zero lift broadside);
-    scripts/flight_envelope.py compares the choices."""
+    high_alpha_model: str = "normal_velocity"
+    """One of HIGH_ALPHA_MODELS: "normal_velocity", "linear", "limited", "flat_plate", "fitted" (module
+    docstring). Default "normal_velocity": the Aerobat group's law, the paper's model [S]; "flat_plate" is
+    the bounded alternative (zero lift broadside). scripts/flight_envelope.py compares the choices."""
     cl_max: float = math.pi
     """Amplitude of "flat_plate" and largest lift coefficient of "limited". Default a0/2 = π: the attached-
     flow flat plate C_N = 2π sin α, C_L = C_N cos α = π sin 2α, slope 2π at small α; with the lifting line
@@ -241,42 +201,39 @@ class StripGeometry:
             raise ValueError("StripGeometry.slot must index body_indices")
 
 
-def robot_strip_geometry(strips: StripConfig, body_index: dict[str, int],
+def robot_strip_geometry(planform: WingPlanform, body_index: dict[str, int],
                          geometry: ArmwingGeometry = ArmwingGeometry()) -> StripGeometry:
     """The robot's strips on the bodies f"{side}_humerus" and f"{side}_radius" (left wing first).
 
     Args:
-        strips: the left wing's strip table (the right wing is its mirror).
+        planform: the left wing's planform (the right wing is its mirror); its strips by the group's rule.
         body_index: body name → index in the body_poses list (e.g. the plant's BodyIndex values).
         geometry: the armwing geometry (the humerus bone line P5→P6 is `geometry.elbow_offset`).
     """
-    validate(strips, "aero.strips")
+    strips = planform.strips()
     bone_line = np.asarray(geometry.elbow_offset) / np.linalg.norm(geometry.elbow_offset)  # planar (a, b) in H
     names, slots, p, ec, es, en, chord, width, theta = [], [], [], [], [], [], [], [], []
     bodies = []
     for side, s in SIDES:
         for bone in ("humerus", "radius"):
             bodies.append(body_index[f"{side}_{bone}"])
-        for k, (y, c, x_qc, dy, bone) in enumerate(zip(strips.spanwise_position, strips.chord,
-                                                        strips.quarter_chord_aft, strips.width, strips.bone)):
+        for k, (y, d, c, x_q, dy, bone) in enumerate(zip(*strips[1:], strips.bone)):
             if bone == "humerus":
                 a_hat, slot = bone_line, len(bodies) - 2
-                d = y - strips.humerus_root
             else:
                 a_hat, slot = np.array([1.0, 0.0]), len(bodies) - 1
-                d = y - strips.radius_root
             names.append(f"{side}_strip_{k + 1}")
             slots.append(slot)
-            p.append([-x_qc, s * d * a_hat[0], d * a_hat[1]])
+            p.append([x_q, s * d * a_hat[0], d * a_hat[1]])
             ec.append([1.0, 0.0, 0.0])
             es.append([0.0, s * a_hat[0], a_hat[1]])
             en.append([0.0, -s * a_hat[1], a_hat[0]])
             chord.append(c)
             width.append(dy)
-            glauert = math.acos(2.0 * y / strips.span)
+            glauert = math.acos(2.0 * y / planform.span)
             theta.append(glauert if s > 0 else math.pi - glauert)
     return StripGeometry(tuple(names), tuple(bodies), np.array(slots), np.array(p), np.array(ec), np.array(es),
-                         np.array(en), np.array(chord), np.array(width), np.array(theta), strips.span)
+                         np.array(en), np.array(chord), np.array(width), np.array(theta), planform.span)
 
 
 def plain_wing_strip_geometry(chords, spanwise_positions, widths, span: float | None = None,
@@ -532,9 +489,11 @@ class IndicialAero(LeafSystem):
         solve = np.linalg.pinv(system)
         return sines @ solve, downwash @ solve
 
-    def _quasi_steady_lift(self, alpha_w: np.ndarray) -> np.ndarray:
-        """c_qs(α_w) of the high-α model, α_w ∈ [−π/2, π/2]."""
+    def _quasi_steady_lift(self, alpha: np.ndarray, alpha_w: np.ndarray) -> np.ndarray:
+        """c_qs of the high-α model: of α itself for "normal_velocity", else of α_w ∈ [−π/2, π/2]."""
         model, a0 = self.config.high_alpha_model, self._a0
+        if model == "normal_velocity":
+            return a0 * np.sin(alpha)
         if model == "linear":
             return a0 * alpha_w
         if model == "limited":
@@ -565,7 +524,7 @@ class IndicialAero(LeafSystem):
         speed = np.hypot(u_c, u_n)
         alpha = np.arctan2(-u_n, u_c)
         alpha_w = alpha - math.pi * np.rint(alpha / math.pi)
-        alpha_hat = self._quasi_steady_lift(alpha_w) / self._a0
+        alpha_hat = self._quasi_steady_lift(alpha, alpha_w) / self._a0
         (drag_0, drag_1), (d2, d3) = self._drag_terms, self._drag_angle
         out.X, out.u_c, out.u_n, out.speed, out.alpha, out.alpha_hat = X, u_c, u_n, speed, alpha, alpha_hat
         out.drag_factor = (drag_0 - drag_1 * np.cos(d2 * np.abs(alpha_w) + d3)) * speed  # ½ρcΔy·C_D·U
@@ -689,12 +648,14 @@ def periodic_lag_response(A: np.ndarray, forcing: np.ndarray, dt: float) -> np.n
 
 def add_indicial_aero(builder: DiagramBuilder, plant: MultibodyPlant, config: AeroConfig | None = None,
                       strips: StripGeometry | None = None, connect_forces: bool = True,
-                      geometry: ArmwingGeometry = ArmwingGeometry()) -> IndicialAero:
+                      geometry: ArmwingGeometry = ArmwingGeometry(),
+                      planform: WingPlanform | None = None) -> IndicialAero:
     """Adds `IndicialAero` for a finalized plant and connects it the way Drake's Wing::AddToBuilder does.
 
     Args:
-        strips: default: the robot's strips (`config.strips`) on the plant's bodies f"{side}_humerus" and
-            f"{side}_radius"; or any StripGeometry whose body indices are the plant's.
+        strips: default: the robot's strips (those of `planform`, default the model's default planform) on
+            the plant's bodies f"{side}_humerus" and f"{side}_radius"; or any StripGeometry whose body
+            indices are the plant's.
         connect_forces: also connect `spatial_forces` to the plant's applied-spatial-force input (False if
             other force sources must be multiplexed in first).
     The total moment is about the centre of mass of all the plant's bodies, in the body "body" (or in the
@@ -705,7 +666,8 @@ def add_indicial_aero(builder: DiagramBuilder, plant: MultibodyPlant, config: Ae
     config = config if config is not None else AeroConfig()
     if strips is None:
         names = [f"{side}_{bone}" for side, _ in SIDES for bone in ("humerus", "radius")]
-        strips = robot_strip_geometry(config.strips, {n: int(plant.GetBodyByName(n).index()) for n in names}, geometry)
+        strips = robot_strip_geometry(planform if planform is not None else WingPlanform(),
+                                      {n: int(plant.GetBodyByName(n).index()) for n in names}, geometry)
     base = "body" if plant.HasBodyNamed("body") else plant.get_body(BodyIndex(strips.body_indices[0])).name()
     aero = builder.AddSystem(IndicialAero(strips, config, MassModel.from_plant(plant, base)))
     builder.Connect(plant.get_body_poses_output_port(), aero.get_body_poses_input_port())
@@ -783,6 +745,8 @@ class PrescribedFlapping:
             self._tables.append(np.hstack([angles, rates]))  # (samples, 4): θ5, θ6, θ̇5, θ̇6
         self._geometry = geometry
         self._x_w = model.wing_plane_x
+        self.planform = model.planform
+        """The wings' planform (for `robot_strip_geometry` on this motion's bodies)."""
         self.X_WB0 = X_WB0
         self.V_WB = V_WB if V_WB is not None else SpatialVelocity(np.zeros(3), np.zeros(3))
         self.mass_model = MassModel(

@@ -83,7 +83,8 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
     }
     aero = None
     if scenario.aerodynamics:
-        aero = add_indicial_aero(builder, plant, scenario.aero, geometry=aerobat.geometry)
+        aero = add_indicial_aero(builder, plant, scenario.aero, geometry=aerobat.geometry,
+                                 planform=scenario.plant.model.planform)
         aero.set_name("aero")
         # The wind enters as an exported input that `simulate` fixes to the scenario's value: a fixed input
         # does not go stale when time advances (a ConstantVectorSource's output does, which would make the

@@ -15,9 +15,9 @@ from matplotlib.figure import Figure
 from pydrake.math import RollPitchYaw
 
 from aerobat_drake import wake
-from aerobat_drake.aero import StripConfig
 from aerobat_drake.io import write_with
 from aerobat_drake.model_file import ModelConfig
+from aerobat_drake.planform import WingPlanform
 
 
 def _new_figure(width: float, height: float) -> Figure:
@@ -126,25 +126,27 @@ def _rotations_WB(roll_pitch_yaw: np.ndarray) -> np.ndarray:
     return np.array([RollPitchYaw(rpy).ToRotationMatrix().matrix() for rpy in roll_pitch_yaw])
 
 
-def planform_outline(strips: StripConfig | None = None, wing_plane_x: float | None = None) -> np.ndarray:
-    """(M, 3) closed top-view outline of both extended wings in the body frame B (z = 0), m: from the strip
-    table, leading edge at x = x_w − (x_qc − c/4) and trailing edge at x = x_w − (x_qc + 3c/4) at each strip
-    centre, the root and tip edges taking their strip's chord; the two roots are joined across the body.
+def planform_outline(planform: WingPlanform | None = None, wing_plane_x: float | None = None) -> np.ndarray:
+    """(M, 3) closed top-view outline of both extended wings in the body frame B (z = 0), m: each segment's
+    front and rear edges (planform.py) at body x = x_w + x_edge and spanwise from the centre line, the
+    left wing's front edge root to tip and its rear edge back, then the right wing's mirror image, the two
+    roots joined across the body.
 
     Args:
-        strips: the left wing's strip table (default: the reference's).
+        planform: the wing planform (default: the model's).
         wing_plane_x: body x of the wing plane x_w, m (default: the model's).
     """
-    strips = strips or StripConfig()
+    planform = planform or ModelConfig().planform
     x_w = ModelConfig().wing_plane_x if wing_plane_x is None else wing_plane_x
-    y = np.asarray(strips.spanwise_position)
-    c, x_qc, dy = (np.asarray(v) for v in (strips.chord, strips.quarter_chord_aft, strips.width))
-    stations = np.concatenate([[y[0] - 0.5 * dy[0]], y, [y[-1] + 0.5 * dy[-1]]])
-    c, x_qc = np.concatenate([c[:1], c, c[-1:]]), np.concatenate([x_qc[:1], x_qc, x_qc[-1:]])
-    leading, trailing = x_w - (x_qc - 0.25 * c), x_w - (x_qc + 0.75 * c)
-    x = np.concatenate([leading, trailing[::-1], trailing, leading[::-1]])
-    y = np.concatenate([stations, stations[::-1], -stations, -stations[::-1]])
-    outline = np.stack([x, y, np.zeros_like(x)], axis=1)
+    front, rear = [], []
+    for segment, root in planform.segments().values():
+        stations, x_front, x_rear = planform.edges(segment)
+        front += [(x_w + x, root + y) for y, x in zip(stations, x_front)]
+        rear += [(x_w + x, root + y) for y, x in zip(stations, x_rear)]
+    left = np.array(front + rear[::-1])
+    right = (left * [1.0, -1.0])[::-1]
+    outline = np.vstack([left, right])
+    outline = np.hstack([outline, np.zeros((len(outline), 1))])
     return np.vstack([outline, outline[:1]])
 
 

@@ -68,7 +68,7 @@ def cycle_average(config: AeroConfig, motion: PrescribedFlapping, speed: float, 
     """The periodic response's cycle averages for the gait `motion` at speed U (m/s) and pitch (rad)."""
     X_WB0 = RigidTransform(RotationMatrix.MakeYRotation(pitch), np.zeros(3))
     motion.X_WB0, motion.V_WB = X_WB0, SpatialVelocity(np.zeros(3), [speed, 0.0, 0.0])
-    aero = IndicialAero(robot_strip_geometry(config.strips, ROBOT_BODY_INDEX), config, motion.mass_model)
+    aero = IndicialAero(robot_strip_geometry(motion.planform, ROBOT_BODY_INDEX), config, motion.mass_model)
     context = aero.CreateDefaultContext()
 
     def set_inputs(t):

@@ -13,7 +13,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from aerobat_drake.aero import (HIGH_ALPHA_MODELS, ROBOT_BODY_INDEX, AeroConfig, IndicialAero,
-                                PrescribedBodyMotion, PrescribedFlapping, StripConfig, add_indicial_aero,
+                                PrescribedBodyMotion, PrescribedFlapping, add_indicial_aero,
                                 plain_wing_strip_geometry, robot_strip_geometry, steady_translation)
 from aerobat_drake.benchmark import flapping_aerobat
 from aerobat_drake.config import ConfigError, load_typed
@@ -50,7 +50,7 @@ def lift(system, context):
 def robot_aero(config=None):
     motion = PrescribedFlapping(samples=360)
     config = config if config is not None else AeroConfig()
-    return IndicialAero(robot_strip_geometry(config.strips, ROBOT_BODY_INDEX), config, motion.mass_model), motion
+    return IndicialAero(robot_strip_geometry(motion.planform, ROBOT_BODY_INDEX), config, motion.mass_model), motion
 
 
 def equilibrium(system, context):
@@ -97,6 +97,19 @@ def test_2d_steady_state_is_the_quasi_steady_lift(model, closed_form):
     simulator.AdvanceTo(600 * chord / (2 * speed))
     c_l = lift(system, simulator.get_context())[0] / (0.5 * RHO * speed**2 * chord * 0.5)
     assert c_l == pytest.approx(closed_form(alpha), rel=1e-6)
+
+
+@pytest.mark.parametrize("alpha_deg", [5.0, 30.0, 60.0, 85.0])
+def test_2d_steady_lift_of_the_normal_velocity_law(alpha_deg):
+    """The group's law: once the lags settle, a 2-D strip's lift is ½ρU²c·a0·sin α (⟂ v) at any α."""
+    chord, speed, width, alpha = 0.2, 5.0, 0.5, math.radians(alpha_deg)
+    system = IndicialAero(plain_wing_strip_geometry([chord], [0.0], [width], span=10.0),
+                          AeroConfig(lifting_line=False, high_alpha_model="normal_velocity"))
+    context = system.CreateDefaultContext()
+    translating(system, context, strip_velocity(speed, alpha))
+    context.SetContinuousState(equilibrium(system, context))
+    expected = 0.5 * RHO * speed**2 * chord * width * 2 * math.pi * math.sin(alpha)
+    assert lift(system, context)[0] == pytest.approx(expected, rel=1e-9)
 
 
 def test_robot_steady_state_with_lifting_line_equals_the_quasi_steady_model():
@@ -183,13 +196,15 @@ def test_state_space_form_equals_derivatives_and_lift(model, lifting_line):
         np.testing.assert_allclose(y2, ss.C @ xi + ss.D @ ss.y1, rtol=1e-10, atol=1e-10 * np.abs(y2).max())
 
 
-def test_reversing_the_direction_of_flight_reverses_the_drag():
-    """A wing flying at +v and at −v (settled lags): the drag opposes the motion in both and the whole
-    force reverses (the membrane is fore-aft symmetric, α → α − π)."""
+@pytest.mark.parametrize("model", HIGH_ALPHA_MODELS)
+def test_reversing_the_direction_of_flight_reverses_the_drag(model):
+    """A wing flying at +v and at −v (settled lags): the drag opposes the motion in both. Under the laws of
+    α_w the whole force reverses (the membrane is fore-aft symmetric, α → α − π); the normal-velocity law
+    is a function of the normal velocity alone, so its lift stays as it is (Γ and v both reverse)."""
     n = 8
     y = -0.3 + (np.arange(n) + 0.5) * 0.6 / n
     geometry = plain_wing_strip_geometry(np.full(n, 0.1), y, np.full(n, 0.6 / n), span=0.6)
-    system = IndicialAero(geometry, AeroConfig())
+    system = IndicialAero(geometry, AeroConfig(high_alpha_model=model))
     context = system.CreateDefaultContext()
     forces = []
     for sign in (1.0, -1.0):
@@ -203,7 +218,12 @@ def test_reversing_the_direction_of_flight_reverses_the_drag():
         assert force @ v_W / np.linalg.norm(v_W) == pytest.approx(-np.sum(drag), rel=1e-12)
         assert np.sum(drag) > 0 and abs(lift_part) > 0
         forces.append(force)
-    np.testing.assert_allclose(forces[1], -forces[0], rtol=1e-12)
+    if model == "normal_velocity":
+        along = v_W / np.linalg.norm(v_W)
+        lift_force = forces[0] - (forces[0] @ along) * along
+        np.testing.assert_allclose(forces[1], lift_force - (forces[0] @ along) * along, rtol=1e-12)
+    else:
+        np.testing.assert_allclose(forces[1], -forces[0], rtol=1e-12)
 
 
 def test_angle_of_attack_beyond_90_degrees_and_backwards_flow():
@@ -326,12 +346,9 @@ def test_config_validation_names_the_field_and_yaml_loads():
         AeroConfig(drag_fit=[1.0, 1.5, 2.04, -9.82]).validate("aero")
     with pytest.raises(ConfigError, match=r"aero\.fourier_terms"):
         IndicialAero(plain_wing_strip_geometry([0.1, 0.1], [-0.1, 0.1], [0.1, 0.1]), AeroConfig(fourier_terms=3))
-    with pytest.raises(ConfigError, match=r"aero\.strips\.bone\[1\]"):
-        robot_strip_geometry(StripConfig(bone=["humerus", "ulna"] + ["radius"] * 6), ROBOT_BODY_INDEX)
-    config = load_typed(AeroConfig, data="air_density: 1.0\nhigh_alpha_model: fitted\nstrips: {span: 0.5}\n",
-                        path="aero")
-    assert config.air_density == 1.0 and config.high_alpha_model == "fitted" and config.strips.span == 0.5
-    assert config.strips.chord == StripConfig().chord
+    config = load_typed(AeroConfig, data="air_density: 1.0\nhigh_alpha_model: fitted\n", path="aero")
+    assert config.air_density == 1.0 and config.high_alpha_model == "fitted"
+    assert config.drag_fit == AeroConfig().drag_fit
     with pytest.raises(ConfigError, match=r"aero\.unknown_field"):
         load_typed(AeroConfig, data="unknown_field: 1\n", path="aero")
 
@@ -348,7 +365,7 @@ def test_prescribed_motion_source_drives_the_system():
     context = diagram.CreateDefaultContext()
     context.SetTime(0.7)
     c_l = lift(aero, aero.GetMyContextFromRoot(context))[0] / (0.5 * RHO * 25.0 * 0.1 * 0.2)
-    assert c_l == pytest.approx(math.pi * math.sin(0.2))
+    assert c_l == pytest.approx(2 * math.pi * math.sin(0.1))  # the default law, a0 sin α at α = 0.1
     points = aero.get_bound_vortex_output_port().Eval(aero.GetMyContextFromRoot(context)).reshape(2, 3)
     np.testing.assert_allclose(points.mean(axis=0), 0.7 * strip_velocity(5.0, 0.1), atol=1e-15)
 

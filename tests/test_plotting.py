@@ -12,6 +12,7 @@ from aerobat_drake.analysis import body_history, wing_angle_history
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.plotting import (PITCH_LABEL, planform_outline, plot_frontal_snapshots, plot_states,
                                     plot_top_view, plot_wing_angles)
+from aerobat_drake.planform import WingPlanform
 from aerobat_drake.scenario import InitialCondition, Scenario
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -27,8 +28,9 @@ def _line(ax, gid):
 
 
 # ----- planform
-def test_planform_is_the_reference_wing():
-    outline = planform_outline()
+@pytest.mark.parametrize("layout", ["forward", "reversed"])
+def test_planform_is_the_reference_wing(layout):
+    outline = planform_outline(WingPlanform(layout=layout))
     np.testing.assert_allclose(outline[0], outline[-1])  # closed
     x, y = outline[:, 0], outline[:, 1]
     # Mirror image about the centre line; tips at ±(25 + 50 + 132) mm.
@@ -37,12 +39,13 @@ def test_planform_is_the_reference_wing():
     order = lambda v: v[np.lexsort((v[:, 1], v[:, 0]))]  # noqa: E731
     np.testing.assert_allclose(order(vertices), order(mirrored), atol=1e-15)
     assert y.max() == pytest.approx(0.207) and y.min() == pytest.approx(-0.207)
-    # Root leading edge: wing plane −42 mm, first strip x_qc = 25.2 mm, chord 166.2 mm.
-    assert outline[0, 0] == pytest.approx(-0.042 - (0.0252 - 0.1662 / 4))
+    # Root leading edge at the wing plane (−42 mm) plus the root's front edge: 63.5 mm forward of the bone
+    # line in the group's table, 95.6 mm (its rear edge mirrored) in the reversed layout.
+    assert outline[0, 0] == pytest.approx(-0.042 + (0.0635 if layout == "forward" else 0.0956))
     assert np.all(outline[:, 2] == 0.0)
     # Area: each wing's is the reference's 0.0239 m²; the centre section spans the 50 mm body at the root chord.
     area = 0.5 * abs(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1]))
-    assert (area - 0.05 * 0.1662) / 2 == pytest.approx(0.0239, rel=0.01)
+    assert (area - 0.05 * (0.0635 + 0.0956)) / 2 == pytest.approx(0.0239, rel=0.01)
 
 
 # ----- top view
