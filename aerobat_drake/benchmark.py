@@ -166,7 +166,7 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
 
     from aerobat_drake.controller import (CollocationProgram, CollocationSolution, CollocationSQP, ControllerConfig,
                                           solve_direct_collocation)
-    from aerobat_drake.prediction import DEFAULT_MODEL_FILE, NUM_REGULATORS, NUM_STATES, PredictionModel
+    from aerobat_drake.control import DEFAULT_MODEL_FILE, NUM_REGULATORS, NUM_STATES, PredictionModel
 
     model = PredictionModel.load(model_file or DEFAULT_MODEL_FILE)
     config = ControllerConfig()

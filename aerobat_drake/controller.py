@@ -9,7 +9,7 @@ The program over n knots t_k = k·h, h = t_f/(n − 1), k = 0..n−1:
                      L_min ≤ Ω_i ≤ L_max, L_min ≤ L_i ≤ L_max for i ≥ 2      (regulator strokes)
                      t_f,min ≤ t_f ≤ t_f,max
 
-Y, Ω and F are those of :mod:`aerobat_drake.prediction`. States between knots are the paper's cubic
+Y, Ω and F are those of :mod:`aerobat_drake.control.prediction`. States between knots are the paper's cubic
 Hermite polynomials (eq. cubic-lobatto) with F at the knots, Ω is linear between knots; the cubic's
 derivative at each interval's midpoint must equal F there, which is the compressed Hermite–Simpson defect
 
@@ -41,7 +41,7 @@ returns a non-finite command, the controller holds the last good command, counts
 it; the simulation never stops because of the controller.
 
 :func:`solve_direct_collocation` is the same problem written with Drake's ``DirectCollocation`` on
-:func:`aerobat_drake.prediction.PredictionSystem_` (the reference for tests and the benchmark baseline).
+:func:`aerobat_drake.control.prediction_system.PredictionSystem_` (the reference for tests and the benchmark baseline).
 Solve times of the three on one recorded closed-loop sequence: aerobat_drake.benchmark.controller_solve_times.
 A solve holds BLAS to one thread and pauses Python's garbage collector (:func:`_realtime_section`).
 """
@@ -76,7 +76,7 @@ from aerobat_drake.config import (
     check_nonnegative,
     check_positive,
 )
-from aerobat_drake.prediction import (
+from aerobat_drake.control import (
     LENGTHS,
     ModelEvaluation,
     NUM_REGULATORS,

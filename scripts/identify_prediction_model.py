@@ -1,7 +1,7 @@
 """Identifies the collocation controller's prediction model from the full model and writes its data file.
 
 The moment map's coefficients, the robot's inertia and the trim point come from the plant (kinematics,
-masses) and the indicial aerodynamics (aerobat_drake.prediction.identify); the run is deterministic.
+masses) and the indicial aerodynamics (aerobat_drake.control.identification.identify); the run is deterministic.
 Usage: python scripts/identify_prediction_model.py [--output PATH] [--trim TRIM_JSON | --speed M_PER_S
        --pitch-deg DEG] [--samples N] [--harmonics K]
 With --trim (the file scripts/trim.py writes) the map is expanded about that flight: its speed, pitch
@@ -14,7 +14,8 @@ import json
 import math
 from pathlib import Path
 
-from aerobat_drake.prediction import DEFAULT_MODEL_FILE, FullModelMoments, IdentificationConfig, identify
+from aerobat_drake.control import DEFAULT_MODEL_FILE
+from aerobat_drake.control.identification import FullModelMoments, IdentificationConfig, identify
 
 
 def main() -> None:

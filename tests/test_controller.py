@@ -29,7 +29,7 @@ from aerobat_drake.controller import (
     knot_times,
     solve_direct_collocation,
 )
-from aerobat_drake.prediction import (
+from aerobat_drake.control import (
     LENGTHS_NOMINAL,
     NUM_STATES,
     MomentMap,

@@ -1,4 +1,5 @@
-"""Tests of the prediction model F(Y, Ω, φ) and its identification (aerobat_drake.prediction).
+"""Tests of the prediction model F(Y, Ω, φ) and its identification (aerobat_drake.control: state, moment_map,
+prediction, prediction_system, identification).
 
 The machinery is also exercised on a TEST FIXTURE: a quasi-steady flat-plate strip model of the two wings
 (kinematics.py for the linkage), never shipped as the model. Each wing carries 2 strips on the humerus and
@@ -21,7 +22,7 @@ from pydrake.systems.analysis import Simulator
 
 from aerobat_drake.generator import GeneratorConfig
 from aerobat_drake.kinematics import REGULATOR_STROKES, ArmwingGeometry, armwing_rates, solve_armwing
-from aerobat_drake.prediction import (
+from aerobat_drake.control import (
     DEFAULT_MODEL_FILE,
     FORMAT_VERSION,
     LENGTHS_NOMINAL,
@@ -32,15 +33,12 @@ from aerobat_drake.prediction import (
     PredictionModel,
     PredictionSystem,
     PredictionSystem_,
-    IdentificationConfig,
     LengthSplines,
     fit_moment_map,
     fit_moment_map_on_grid,
     fourier_basis,
-    interaction_limits,
-    length_levels,
-    sample_points,
 )
+from aerobat_drake.control.identification import IdentificationConfig, interaction_limits, length_levels, sample_points
 from aerobat_drake.regulators import RegulatorConfig
 
 # ---------------------------------------------------------------- the strip-model fixture
@@ -435,7 +433,7 @@ def _fixture_reference_point() -> float:
 
 def test_shipped_model_predicts_the_full_models_moment_over_one_cycle():
     """The identified data file against plant + indicial aerodynamics at a point it was not fitted on."""
-    from aerobat_drake.prediction import FullModelMoments, IdentificationConfig, validation_error
+    from aerobat_drake.control.identification import FullModelMoments, IdentificationConfig, validation_error
 
     model = PredictionModel.load(DEFAULT_MODEL_FILE)
     settings = model.metadata["settings"]

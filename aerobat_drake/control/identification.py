@@ -1,0 +1,327 @@
+"""Identification of the prediction model from the full model (kinematics + plant + indicial aerodynamics).
+
+The coefficients C_k of the moment map (:mod:`aerobat_drake.control.moment_map`) are fitted by least squares to
+moments sampled from the project's full model by ``scripts/identify_prediction_model.py``, which writes
+them, with the inertia, the nominal lengths and the fit residuals, to a versioned JSON file
+(``models/prediction_model.json``). Nothing in it is hand-tuned; the number of harmonics and the sampling
+are recorded in the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import numpy as np
+
+from aerobat_drake.aero import periodic_lag_response
+from aerobat_drake.control.moment_map import NUM_MOMENT_INPUTS, LengthSplines, fit_moment_map_on_grid
+from aerobat_drake.control.prediction import PredictionModel
+from aerobat_drake.control.state import LENGTHS_MAX, LENGTHS_MIN, LENGTHS_NOMINAL, NUM_REGULATORS
+
+
+@dataclasses.dataclass
+class IdentificationConfig:
+    """Settings of :func:`identify` (SI units, radians)."""
+
+    forward_speed: float = 2.0
+    """Level flight speed relative to still air at the trim point, m/s."""
+    pitch: float = math.radians(-10.0)
+    """Body pitch at the trim point, rad (the paper's −10° reference: nose up)."""
+    samples_per_cycle: int = 120
+    """Time samples of one crank cycle (the periodic lag solution uses the trapezoidal rule on them)."""
+    harmonics: int = 12
+    """K, harmonics of the crank angle in the moment map (the regulators' effect on the moment changes
+    sharply within a cycle: at K = 6 the fit leaves 20–30 % of the roll and yaw response)."""
+    steps: list[float] = dataclasses.field(default_factory=lambda: [5e-4] * 6 + [0.02] * 6 + [0.5] * 3 + [0.2] * 3)
+    """Central-difference steps of x = [L − L_nom (m), L̇ (m/s), ω_B (rad/s), v_B − v_B0 (m/s)]."""
+    stroke_fractions: list[float] = dataclasses.field(default_factory=lambda: [0.02, 0.15, 0.35, 0.6, 0.8, 0.98])
+    """Each regulator alone is also set to these fractions of its stroke (the spline levels)."""
+    regulator_lengths: list[float] = dataclasses.field(default_factory=list)
+    """L_nom, the regulator lengths the map is expanded about (m): empty for the linkage's nominal lengths,
+    3 values for both wings alike (a symmetric trim), or all 6."""
+    joint_reach: float = 0.15
+    """The three regulators of each wing are also set together to every combination of {−r, 0, +r} of the
+    way from nominal to each end of their strokes that moves at least two of them (20 per wing, for the
+    interaction terms). The interactions are fitted near nominal: a reach of 0.4 halves the accuracy
+    there (tested at 1–1.5 mm) for little gain farther out."""
+
+    def validate(self, path: str) -> None:
+        from aerobat_drake.config import check_length, check_positive, check_range
+
+        check_positive(f"{path}.forward_speed", self.forward_speed)
+        check_range(f"{path}.pitch", self.pitch, -math.pi / 3, math.pi / 3)
+        if not (isinstance(self.samples_per_cycle, int) and self.samples_per_cycle >= 24):
+            raise ValueError(f"{path}.samples_per_cycle = {self.samples_per_cycle!r} is invalid: must be an integer >= 24")
+        if not (isinstance(self.harmonics, int) and 0 <= 2 * self.harmonics + 1 <= self.samples_per_cycle):
+            raise ValueError(f"{path}.harmonics = {self.harmonics!r} is invalid: must be an integer with "
+                             f"2K + 1 <= samples_per_cycle")
+        check_length(f"{path}.steps", self.steps, NUM_MOMENT_INPUTS)
+        for i, s in enumerate(self.steps):
+            check_positive(f"{path}.steps[{i}]", s)
+        for i, f in enumerate(self.stroke_fractions):
+            check_range(f"{path}.stroke_fractions[{i}]", f, 0.0, 1.0)
+        check_range(f"{path}.joint_reach", self.joint_reach, 0.0, 1.0)
+        if len(self.regulator_lengths) not in (0, 3, 6):
+            raise ValueError(f"{path}.regulator_lengths = {self.regulator_lengths!r} is invalid: give 0, 3 or 6 lengths")
+        for i, (value, low, high) in enumerate(zip(self.lengths_nominal(), LENGTHS_MIN, LENGTHS_MAX)):
+            check_range(f"{path}.regulator_lengths (as L[{i}])", value, low, high)
+
+    def lengths_nominal(self) -> np.ndarray:
+        """L_nom (6), m."""
+        lengths = np.asarray(self.regulator_lengths, dtype=float)
+        if lengths.size == 0:
+            return LENGTHS_NOMINAL.copy()
+        return np.concatenate([lengths, lengths]) if lengths.size == 3 else lengths
+
+
+class FullModelMoments:
+    """The full model's moment about the robot's CoM over one crank cycle in a prescribed, periodic motion.
+
+    The plant (plant.py) places every body for a crank angle φ, the regulator lengths L and rates L̇
+    (`AerobatPlant.set_posture`) and the body's attitude and spatial velocity; `IndicialAero` (aero.py)
+    gives the moment about the CoM of all bodies, in B. The Wagner lag states obey the linear
+    time-periodic ξ̇ = A_ξ(t) ξ + B_ξ(t) y1(t) along the motion; their periodic solution ξ(0) = ξ(T) is
+    found exactly for the trapezoidal discretisation on the samples (monodromy), so each moment is the
+    periodic steady state of the flow, not a transient.
+    """
+
+    def __init__(self, regulators=None, generator=None, plant_config=None, aero_config=None,
+                 config: IdentificationConfig | None = None):
+        from pydrake.systems.framework import DiagramBuilder
+
+        from aerobat_drake.aero import AeroConfig, add_indicial_aero
+        from aerobat_drake.generator import GeneratorConfig
+        from aerobat_drake.plant import PlantConfig, add_aerobat
+        from aerobat_drake.regulators import RegulatorConfig
+
+        self.config = config if config is not None else IdentificationConfig()
+        self.config.validate("identification")
+        self.regulators = regulators if regulators is not None else RegulatorConfig()
+        self.generator = generator if generator is not None else GeneratorConfig()
+        builder = DiagramBuilder()
+        self.aerobat = add_aerobat(builder, plant_config if plant_config is not None else PlantConfig())
+        self.aero = add_indicial_aero(builder, self.aerobat.plant,
+                                      aero_config if aero_config is not None else AeroConfig(), connect_forces=False)
+        self.diagram = builder.Build()
+        self._context = self.diagram.CreateDefaultContext()
+        self._plant_context = self.aerobat.plant.GetMyMutableContextFromRoot(self._context)
+        self._aero_context = self.aero.GetMyMutableContextFromRoot(self._context)
+        n = self.config.samples_per_cycle
+        self.period = 1.0 / self.generator.frequency
+        self.times = self.period * np.arange(n) / n
+        self.phases = self.generator.initial_crank_angle + self.generator.crank_rate * self.times
+        from pydrake.math import RollPitchYaw
+
+        self.R_WB = RollPitchYaw(0.0, self.config.pitch, 0.0).ToRotationMatrix()
+        self.air_velocity_nominal = self.R_WB.inverse() @ np.array([self.config.forward_speed, 0.0, 0.0])
+        self.lengths_nominal = self.config.lengths_nominal()
+        self._posture_cache: dict[tuple, list] = {}
+        self._rate_columns = None
+
+    def _postures(self, lengths) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(q, v) of the plant at each sample for lengths L held (L̇ = 0), cached."""
+        key = tuple(np.round(np.asarray(lengths, dtype=float), 12))
+        if key not in self._posture_cache:
+            plant, context = self.aerobat.plant, self._plant_context
+            out = []
+            for phase in self.phases:
+                self.aerobat.set_posture(context, phase, lengths, self.generator.crank_rate, np.zeros(6))
+                out.append((plant.GetPositions(context).copy(), plant.GetVelocities(context).copy()))
+            self._posture_cache[key] = out
+        return self._posture_cache[key]
+
+    def _length_rate_columns(self) -> np.ndarray:
+        """∂v/∂L̇_j at each nominal-length sample: (samples, nv, 6) (v is linear in the rates)."""
+        if self._rate_columns is None:
+            plant, context = self.aerobat.plant, self._plant_context
+            cols = np.zeros((len(self.phases), plant.num_velocities(), 6))
+            for k, phase in enumerate(self.phases):
+                for j in range(6):
+                    self.aerobat.set_posture(context, phase, self.lengths_nominal, 0.0, np.eye(6)[j])
+                    cols[k, :, j] = plant.GetVelocities(context)
+            body_dofs = self._body_velocity_indices()
+            cols[:, body_dofs, :] = 0.0
+            self._rate_columns = cols
+        return self._rate_columns
+
+    def _body_velocity_indices(self) -> list[int]:
+        body = self.aerobat.body
+        start = body.floating_velocities_start_in_v() if body.is_floating_base_body() else 0
+        return list(range(start, start + 6)) if body.is_floating_base_body() else []
+
+    def inertia(self) -> np.ndarray:
+        """The robot's rotational inertia about its CoM in B, mean over the nominal cycle, kg·m²."""
+        plant, context = self.aerobat.plant, self._plant_context
+        body = self.aerobat.body
+        bodies = [plant.get_body(i).index() for i in plant.GetBodyIndices(self.aerobat.model_instance)]
+        total = np.zeros((3, 3))
+        for q, _ in self._postures(self.lengths_nominal):
+            plant.SetPositions(context, q)
+            M_BBo_B = plant.CalcSpatialInertia(context, body.body_frame(), bodies)
+            total += M_BBo_B.Shift(M_BBo_B.get_com()).CalcRotationalInertia().CopyToFullMatrix3()
+        return total / len(self.phases)
+
+    def cycle_moments(self, x) -> np.ndarray:
+        """The periodic moment over one cycle (samples, 3), N·m, for fixed moment-map inputs x (18)."""
+        from pydrake.math import RigidTransform
+        from pydrake.multibody.math import SpatialVelocity
+
+        x = np.asarray(x, dtype=float)
+        plant, pc, ac, aero = self.aerobat.plant, self._plant_context, self._aero_context, self.aero
+        lengths = self.lengths_nominal_for(x)
+        postures = self._postures(lengths)
+        rate_columns = self._length_rate_columns() if np.any(x[6:12]) else None
+        R = self.R_WB.matrix()
+        X_WB = RigidTransform(self.R_WB, np.zeros(3))
+        V_WB = SpatialVelocity(R @ x[12:15], R @ (self.air_velocity_nominal + x[15:18]))
+        n = len(self.phases)
+        nx = aero.num_continuous_states()
+        A, forcing = np.zeros((n, nx, nx)), np.zeros((n, nx))
+
+        def set_sample(k):
+            q, v = postures[k]
+            if rate_columns is not None:
+                v = v + rate_columns[k] @ x[6:12]
+            plant.SetPositions(pc, q)
+            plant.SetVelocities(pc, v)
+            self.aerobat.set_body_state(pc, X_WB, V_WB)
+
+        for k in range(n):
+            set_sample(k)
+            ss = aero.state_space(ac)
+            A[k], forcing[k] = ss.A, ss.B @ ss.y1
+        xi = periodic_lag_response(A, forcing, self.period / n)
+        moments = np.zeros((n, 3))
+        for k in range(n):
+            set_sample(k)
+            ac.SetContinuousState(xi[k])
+            moments[k] = aero.get_total_moment_output_port().Eval(ac)
+        return moments
+
+    def lengths_nominal_for(self, x) -> np.ndarray:
+        """L = L_nom + d for moment-map inputs x, m."""
+        return self.lengths_nominal + np.asarray(x)[0:6]
+
+    def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(points (P, 18), moments (P, samples, 3)): the periodic moment over the cycle (at `phases`) of
+        every point of :func:`sample_points` (105 cycles by default)."""
+        points = np.array(sample_points(self.config, self.regulators.stroke_limits(), self.lengths_nominal))
+        return points, np.stack([self.cycle_moments(x) for x in points])
+
+
+def length_levels(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX), nominal=None) -> tuple:
+    """Levels of d = L − L_nom per regulator (m): 0, ± the central-difference step, and the configured
+    fractions of the stroke, dropping stroke levels within half a step of another level."""
+    lower, upper = strokes
+    nominal = config.lengths_nominal() if nominal is None else np.asarray(nominal, dtype=float)
+    out = []
+    for j in range(NUM_REGULATORS):
+        step = config.steps[j]
+        levels = [-step, 0.0, step]
+        for f in config.stroke_fractions:
+            d = lower[j] + f * (upper[j] - lower[j]) - nominal[j]
+            if min(abs(d - v) for v in levels) > 0.5 * step:
+                levels.append(d)
+        out.append(np.array(sorted(levels)))
+    return tuple(out)
+
+
+def interaction_limits(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX), nominal=None) -> np.ndarray:
+    """c = 1.5 × the farthest joint sample of each regulator from nominal (m): the interactions saturate
+    beyond the region where they were identified."""
+    lower, upper = strokes
+    nominal = config.lengths_nominal() if nominal is None else np.asarray(nominal, dtype=float)
+    return 1.5 * config.joint_reach * np.maximum(upper - nominal, nominal - lower)
+
+
+def sample_points(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX), nominal=None) -> list[np.ndarray]:
+    """The identification's moment-map inputs x: the nominal point, ± each input in turn (central
+    differences), each regulator alone at its other :func:`length_levels`, and the regulators of each
+    wing together (`joint_reach`)."""
+    nominal = config.lengths_nominal() if nominal is None else np.asarray(nominal, dtype=float)
+    steps = np.asarray(config.steps, dtype=float)
+    points = [np.zeros(NUM_MOMENT_INPUTS)]
+    for j in range(NUM_MOMENT_INPUTS):
+        for sign in (1.0, -1.0):
+            x = np.zeros(NUM_MOMENT_INPUTS)
+            x[j] = sign * steps[j]
+            points.append(x)
+    for j, levels in enumerate(length_levels(config, strokes, nominal)):
+        for d in levels:
+            if abs(d) > 1.5 * steps[j]:
+                x = np.zeros(NUM_MOMENT_INPUTS)
+                x[j] = d
+                points.append(x)
+    lower, upper = strokes
+    for w in range(2):
+        for signs in itertools.product((-1, 0, 1), repeat=3):
+            if sum(1 for sign in signs if sign) < 2:
+                continue
+            x = np.zeros(NUM_MOMENT_INPUTS)
+            for j, sign in zip(range(3 * w, 3 * w + 3), signs):
+                end = upper[j] if sign > 0 else lower[j]
+                x[j] = config.joint_reach * (end - nominal[j]) if sign else 0.0
+            points.append(x)
+    return points
+
+
+def identify(sampler: FullModelMoments | None = None) -> tuple[PredictionModel, dict]:
+    """Identifies the prediction model from the full model (deterministic: no random numbers).
+
+    Returns the model (with the regulators' and the generator's parameters) and the metadata written to
+    the data file: settings, fit statistics and the one-cycle validation error
+    (:func:`validation_error`).
+    """
+    sampler = sampler if sampler is not None else FullModelMoments()
+    cfg = sampler.config
+    points, moments = sampler.samples()
+    strokes = sampler.regulators.stroke_limits()
+    nominal = sampler.lengths_nominal
+    splines = LengthSplines(length_levels(cfg, strokes, nominal), interaction_limits(cfg, strokes, nominal))
+    moment_map, stats = fit_moment_map_on_grid(sampler.phases, points, moments, cfg.harmonics, splines)
+    lower, upper = sampler.regulators.stroke_limits()
+    model = PredictionModel(
+        moment_map=moment_map, inertia=sampler.inertia(), natural_frequency=sampler.regulators.natural_frequency,
+        damping_ratio=sampler.regulators.damping_ratio, crank_frequency=sampler.generator.frequency,
+        lengths_nominal=nominal, air_velocity_nominal=sampler.air_velocity_nominal, lengths_min=lower,
+        lengths_max=upper, crank_angle_initial=sampler.generator.initial_crank_angle)
+    lengths = np.clip(nominal + VALIDATION_POINT[0:6], lower, upper)
+    validation = validation_error(model, sampler, np.concatenate([lengths - nominal, VALIDATION_POINT[6:]]))
+    metadata = {
+        "generated_by": "scripts/identify_prediction_model.py",
+        "derivation": "central differences of the full model's periodic moment about the CoM at each of "
+                      "samples_per_cycle crank angles, least-squares Fourier fit (aerobat_drake.prediction)",
+        "settings": dataclasses.asdict(cfg),
+        "fit": stats,
+        "validation": validation,
+    }
+    return dataclasses.replace(model, metadata=metadata), metadata
+
+
+VALIDATION_POINT = np.array([1.5e-3, -0.5e-3, 0.4e-3, 0.6e-3, 0.8e-3, -0.3e-3,
+                             0.01, -0.01, 0.005, -0.005, 0.01, 0.0,
+                             0.3, -0.2, 0.1, 0.1, 0.0, -0.1])
+"""A point off the identification samples (all 18 inputs at once: mm-scale asymmetric lengths, rates,
+body rates and a gust), at which the one-cycle moment prediction is checked against the full model."""
+
+
+def validation_error(model: PredictionModel, sampler: FullModelMoments, x=VALIDATION_POINT) -> dict:
+    """One-cycle moment prediction error of `model` against the full model at moment-map inputs x.
+
+    Returns rms error and rms moment per axis (N·m), their ratio, and the error of the cycle mean.
+    """
+    full = sampler.cycle_moments(x)
+    predicted = model.moment_map.moment(sampler.phases, np.tile(np.asarray(x, dtype=float), (len(sampler.phases), 1)))
+    error = predicted - full
+    rms_error = np.sqrt(np.mean(error**2, axis=0))
+    rms_full = np.sqrt(np.mean(full**2, axis=0))
+    return {
+        "x": np.asarray(x, dtype=float).tolist(),
+        "rms_error_Nm": rms_error.tolist(),
+        "rms_full_Nm": rms_full.tolist(),
+        "relative_rms_error": (rms_error / np.maximum(rms_full, 1e-300)).tolist(),
+        "mean_full_Nm": full.mean(axis=0).tolist(),
+        "mean_error_Nm": error.mean(axis=0).tolist(),
+    }
