@@ -80,7 +80,7 @@ def cycle_means(times: np.ndarray, values: np.ndarray, period: float) -> tuple[n
 def solve_times(statistics: np.ndarray) -> np.ndarray:
     """Wall time of each controller solve (s), one per solve, from the logged `solve_statistics` rows
     (the log samples faster than the controller; a solve is counted when the solve counter advances)."""
-    from aerobat_drake.controller import STATISTICS
+    from aerobat_drake.control import STATISTICS
 
     wall, solves = statistics[:, STATISTICS.index("wall_time")], statistics[:, STATISTICS.index("solves")]
     new = np.flatnonzero(np.diff(np.concatenate([[0.0], solves])) > 0)
@@ -89,7 +89,7 @@ def solve_times(statistics: np.ndarray) -> np.ndarray:
 
 def banking_turn_metrics(handles: AerobatDiagram, logs: dict, wall_time: float, clamps: int) -> dict:
     """The banking turn's metrics (angles in degrees), from the run's logs (VectorLogs by logger name)."""
-    from aerobat_drake.controller import STATISTICS
+    from aerobat_drake.control import STATISTICS
 
     scenario = handles.scenario
     plant_log = logs["plant_state"]

@@ -164,9 +164,9 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
     import numpy as np
     from scipy.integrate import solve_ivp
 
-    from aerobat_drake.controller import (CollocationProgram, CollocationSolution, CollocationSQP, ControllerConfig,
-                                          solve_direct_collocation)
-    from aerobat_drake.control import DEFAULT_MODEL_FILE, NUM_REGULATORS, NUM_STATES, PredictionModel
+    from aerobat_drake.control import (DEFAULT_MODEL_FILE, NUM_REGULATORS, NUM_STATES, CollocationProgram,
+                                       CollocationSolution, CollocationSQP, ControllerConfig, PredictionModel,
+                                       solve_direct_collocation)
 
     model = PredictionModel.load(model_file or DEFAULT_MODEL_FILE)
     config = ControllerConfig()

@@ -28,8 +28,7 @@ from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer,
 
 from aerobat_drake.aero import IndicialAero, add_indicial_aero
 from aerobat_drake.config import validate
-from aerobat_drake.controller import CollocationController
-from aerobat_drake.control import DEFAULT_MODEL_FILE, PredictionModel
+from aerobat_drake.control import DEFAULT_MODEL_FILE, CollocationController, PredictionModel
 from aerobat_drake.reference import make_reference_source
 from aerobat_drake.sensors import BodySensor
 from aerobat_drake.visualization import ReplayVisualizers, add_visualization

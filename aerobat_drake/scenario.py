@@ -16,7 +16,7 @@ from pydrake.systems.analysis import SimulatorConfig
 
 from aerobat_drake.config import check_choice, check_length, check_positive, check_range, load_typed
 from aerobat_drake.aero import AeroConfig
-from aerobat_drake.controller import ControllerConfig
+from aerobat_drake.control import ControllerConfig
 from aerobat_drake.generator import GeneratorConfig
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
 from aerobat_drake.plant import PlantConfig

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from aerobat_drake.analysis import banking_turn_metrics, body_history
-from aerobat_drake.controller import STATISTICS
+from aerobat_drake.control import STATISTICS
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.scenario import Scenario, load_scenario
 

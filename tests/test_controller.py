@@ -1,4 +1,5 @@
-"""Tests of the collocation controller (aerobat_drake.controller).
+"""Tests of the collocation controller (aerobat_drake.control: collocation, nlp, sqp, direct_collocation,
+controller).
 
 Structural and solver tests use the strip-model TEST FIXTURE of test_prediction.py (trimmed, fast);
 the closed-loop roll step uses the identified model shipped in aerobat_drake/models.
@@ -17,25 +18,23 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain
 
 from aerobat_drake.config import ConfigError, load_typed
-from aerobat_drake.controller import (
+from aerobat_drake.control import (
+    LENGTHS_NOMINAL,
+    NUM_STATES,
     STATISTICS,
     CollocationController,
     CollocationProgram,
     CollocationSQP,
     ControllerConfig,
-    _linearize,
+    MomentMap,
+    PredictionModel,
+    PredictionSystem,
     hermite_interpolate,
     hermite_simpson_defects,
     knot_times,
     solve_direct_collocation,
 )
-from aerobat_drake.control import (
-    LENGTHS_NOMINAL,
-    NUM_STATES,
-    MomentMap,
-    PredictionModel,
-    PredictionSystem,
-)
+from aerobat_drake.control.collocation import _linearize
 from aerobat_drake.regulators import RegulatorConfig
 from test_prediction import strip_prediction_model
 
@@ -431,7 +430,7 @@ def test_closed_loop_roll_step_on_the_identified_model():
 
 
 def test_a_forced_solver_failure_holds_the_last_command_and_is_counted(model):
-    from aerobat_drake.controller import _solver_options
+    from aerobat_drake.control.collocation import _solver_options
 
     controller = CollocationController(model, ControllerConfig())
     context = controller.CreateDefaultContext()

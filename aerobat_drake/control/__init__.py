@@ -1,4 +1,4 @@
-"""The collocation controller's prediction model (paper Section IV), one file per part:
+"""The collocation controller of the paper (Section IV) and its prediction model, one file per part:
 
 - ``state.py``: the state Y and input Ω of the prediction model; the regulators' nominal lengths and strokes.
 - ``moment_map.py``: the moment map M(φ, x): Fourier basis, length splines, wing interactions, ``MomentMap``
@@ -7,11 +7,29 @@
   derivatives, and its JSON data file.
 - ``prediction_system.py``: F as a Drake system (``PredictionSystem_``), for DirectCollocation.
 - ``identification.py``: the identification of the moment map from the full model (plant + aerodynamics).
+- ``controller_config.py``: ``ControllerConfig``, and z, the part of Y that the cost tracks.
+- ``collocation.py``: knots, the Hermite interpolant, the Hermite–Simpson defects and their linearisation,
+  ``CollocationSolution``, and what the two formulations share.
+- ``nlp.py``: ``CollocationProgram``, the program as one nonlinear program.
+- ``sqp.py``: ``CollocationSQP``, sequential quadratic programming (whitened QPs, a time budget).
+- ``direct_collocation.py``: ``solve_direct_collocation``, the Drake DirectCollocation baseline.
+- ``controller.py``: ``CollocationController``, the LeafSystem with its 200 Hz update.
 
 The public names of the files are importable from here. Those of ``identification.py`` are loaded on first
 use, so that the controller's runtime path does not import it.
 """
 
+from aerobat_drake.control.collocation import (
+    CollocationSolution,
+    HermiteSimpsonLinearization,
+    hermite_interpolate,
+    hermite_simpson_defects,
+    hermite_simpson_linearization,
+    knot_times,
+)
+from aerobat_drake.control.controller import STATISTICS, CollocationController
+from aerobat_drake.control.controller_config import NUM_TRACKED, TRACKED, ControllerConfig
+from aerobat_drake.control.direct_collocation import solve_direct_collocation
 from aerobat_drake.control.moment_map import (
     INTERACTION_SCALE,
     NUM_INTERACTIONS,
@@ -25,6 +43,7 @@ from aerobat_drake.control.moment_map import (
     fourier_basis,
     interactions,
 )
+from aerobat_drake.control.nlp import CollocationProgram
 from aerobat_drake.control.prediction import (
     DEFAULT_MODEL_FILE,
     FORMAT_VERSION,
@@ -33,6 +52,7 @@ from aerobat_drake.control.prediction import (
     PredictionModel,
 )
 from aerobat_drake.control.prediction_system import PredictionSystem, PredictionSystem_
+from aerobat_drake.control.sqp import CollocationSQP
 from aerobat_drake.control.state import (
     LENGTHS,
     LENGTHS_MAX,
