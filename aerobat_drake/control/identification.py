@@ -103,7 +103,8 @@ class FullModelMoments:
         builder = DiagramBuilder()
         self.aerobat = add_aerobat(builder, plant_config if plant_config is not None else PlantConfig())
         self.aero = add_indicial_aero(builder, self.aerobat.plant,
-                                      aero_config if aero_config is not None else AeroConfig(), connect_forces=False)
+                                      aero_config if aero_config is not None else AeroConfig(), connect_forces=False,
+                                      planform=self.aerobat.config.model.planform)
         self.diagram = builder.Build()
         self._context = self.diagram.CreateDefaultContext()
         self._plant_context = self.aerobat.plant.GetMyMutableContextFromRoot(self._context)
