@@ -7,16 +7,21 @@ the *periodic* response of the Wagner states: the state-space form of IndicialAe
 the cycle's samples, discretised by the trapezoidal rule, and the periodic initial state from the monodromy
 matrix (aero.periodic_lag_response).
 
-`trim` is the small optimisation that the banking turn starts from: over the forward speed U, the body
-pitch θ and the three regulator lengths (the same on both wings), it minimises the cycle-averaged
-residuals of level, unaccelerated, non-rotating flight,
+`trim` is the small optimisation that the banking turn starts from: at the body pitch of the paper's
+reference, over the forward speed U and the three regulator lengths (the same on both wings), it zeroes
+the cycle-averaged residuals of level, unaccelerated, non-rotating flight,
 
     r = [ thrust / W,  lift / W − 1,  pitch moment / (W · c_ref) ],
 
 (thrust = mean force along +x of W, lift = mean force along +z of W, W the weight, c_ref the reference
-chord) with SciPy's bounded least squares from several starts. It always returns the best point it found
-and its residuals; `TrimResult.trimmed` says whether they are within the tolerances, i.e. whether the
-model can fly level at all. The initial body velocity and pitch of a trimmed start then follow directly.
+chord); of the trimmed flights it takes the one nearest mid-stroke on every regulator. It always returns
+the best point it found and its residuals; `TrimResult.trimmed` says whether they are within the
+tolerances, i.e. whether the model can fly level at that pitch at all.
+
+The gait here is prescribed on a body in steady flight: the body does not bob. In free flight the
+flapping wings (45 % of the mass) make the body recoil within every cycle, and at the same mean speed,
+pitch and lengths the free robot's mean lift is about a third lower (flap_cycle.py solves the free
+robot's own periodic flights; README, "Does it fly?").
 
 Angles are radians in Drake's RollPitchYaw convention (positive pitch = nose down); moments are about the
 robot's centre of mass, in the body frame (positive y moment = nose down).
@@ -33,8 +38,8 @@ from pydrake.multibody.math import SpatialVelocity
 
 from aerobat_drake.aero import (ROBOT_BODY_INDEX, AeroConfig, IndicialAero, PrescribedFlapping, periodic_lag_response,
                                 robot_strip_geometry)
-from aerobat_drake.config import check_interval, check_length, check_positive
-from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
+from aerobat_drake.config import check_interval, check_positive, check_range
+from aerobat_drake.kinematics import REGULATOR_STROKES
 from aerobat_drake.model_file import ModelConfig
 
 GRAVITY = 9.81
@@ -101,17 +106,12 @@ def cycle_average(config: AeroConfig, motion: PrescribedFlapping, speed: float, 
 
 @dataclasses.dataclass
 class TrimConfig:
-    """The trim optimisation."""
+    """The trim search: level flight at a prescribed pitch with the most stroke left on every regulator."""
 
     speed_range: list[float] = dataclasses.field(default_factory=lambda: [0.3, 5.0])
     """Bounds on the forward speed, m/s."""
-    pitch_range: list[float] = dataclasses.field(default_factory=lambda: [math.radians(-40.0), math.radians(40.0)])
-    """Bounds on the body pitch, rad (Drake convention, positive nose down)."""
-    starts: list[list[float]] = dataclasses.field(default_factory=lambda: [
-        [1.0, 0.0] + list(NOMINAL_REGULATOR_LENGTHS),
-        [2.0, math.radians(-10.0)] + list(NOMINAL_REGULATOR_LENGTHS),
-        [3.0, math.radians(-20.0), 10e-3, 14e-3, 9.5e-3]])
-    """Starting points [U, pitch, L3b, L5a, L5b] of the local searches."""
+    start_speed: float = 2.0
+    """Forward speed the search starts from, m/s (the regulators start at mid-stroke)."""
     samples_per_cycle: int = 120
     """Gait samples per flap cycle in the search (the result is re-evaluated with `final_samples`)."""
     final_samples: int = 400
@@ -119,19 +119,17 @@ class TrimConfig:
     """c_ref that scales the pitch-moment residual, m (the reference's reference chord)."""
     tolerance: float = 0.02
     """Largest |residual| of a trimmed flight (2 % of the weight, of W·c_ref for the moment)."""
-    max_evaluations: int = 80
-    """Residual evaluations per start."""
+    max_iterations: int = 60
+    """Iterations of the constrained search (and of the fallback least squares)."""
 
     def validate(self, path: str) -> None:
         check_interval(f"{path}.speed_range", *self.speed_range, within=(0.0, 20.0))
-        check_interval(f"{path}.pitch_range", *self.pitch_range, within=(-math.pi / 2, math.pi / 2))
-        for i, start in enumerate(self.starts):
-            check_length(f"{path}.starts[{i}]", start, 5)
+        check_range(f"{path}.start_speed", self.start_speed, *self.speed_range)
         check_positive(f"{path}.samples_per_cycle", self.samples_per_cycle)
         check_positive(f"{path}.final_samples", self.final_samples)
         check_positive(f"{path}.reference_chord", self.reference_chord)
         check_positive(f"{path}.tolerance", self.tolerance)
-        check_positive(f"{path}.max_evaluations", self.max_evaluations)
+        check_positive(f"{path}.max_iterations", self.max_iterations)
 
 
 @dataclasses.dataclass
@@ -148,6 +146,8 @@ class TrimResult:
     """[thrust / W, lift / W − 1, pitch moment / (W·c_ref)] at `final_samples`."""
     trimmed: bool
     """All |residuals| <= tolerance."""
+    stroke_positions: list[float]
+    """Each length's place in its stroke, from −1 (minimum) through 0 (mid-stroke) to +1 (maximum)."""
     average: CycleAverage
 
 
@@ -158,28 +158,50 @@ def trim_residuals(average: CycleAverage, weight: float, reference_chord: float)
 
 
 def trim(aero: AeroConfig = AeroConfig(), model: ModelConfig = ModelConfig(), frequency: float = 10.0,
-         config: TrimConfig = TrimConfig()) -> TrimResult:
-    """Searches (U, pitch, L3b, L5a, L5b) for level, unaccelerated, non-rotating periodic flight."""
+         pitch: float = math.radians(-10.0), config: TrimConfig = TrimConfig()) -> TrimResult:
+    """Level, unaccelerated, non-rotating periodic flight at the body pitch `pitch` (rad, Drake convention:
+    the default is the paper's −10° reference, 10° nose up): the forward speed U and
+    the three regulator lengths (the same on both wings) that zero the three residuals.
+
+    Four unknowns meet three conditions, so of the trimmed flights the search takes the one nearest
+    mid-stroke on every regulator (least Σ u², u the stroke positions), which leaves the controller room
+    both ways: SciPy's SLSQP with the residuals as equality constraints. If that finds no trim, the
+    least-squares point (SciPy's bounded least squares over the same unknowns) is returned with
+    `trimmed = False`.
+    """
     config.validate("trim")
     weight = model.total_mass * GRAVITY
-    lower = np.array([config.speed_range[0], config.pitch_range[0]] + [s.minimum for s in REGULATOR_STROKES])
-    upper = np.array([config.speed_range[1], config.pitch_range[1]] + [s.maximum for s in REGULATOR_STROKES])
+    minimum = np.array([s.minimum for s in REGULATOR_STROKES])
+    maximum = np.array([s.maximum for s in REGULATOR_STROKES])
+    mid, half = 0.5 * (minimum + maximum), 0.5 * (maximum - minimum)
+    cache = {}
 
     def evaluate(z, samples):
-        lengths = np.clip(z[2:], lower[2:], upper[2:])
-        motion = PrescribedFlapping(frequency=frequency, left_lengths=lengths, right_lengths=lengths,
-                                    samples=samples, model=model)
-        average = cycle_average(aero, motion, float(z[0]), float(z[1]))
-        return trim_residuals(average, weight, config.reference_chord), average
+        key = (samples, tuple(np.round(z, 12)))
+        if key not in cache:
+            lengths = np.clip(mid + half * z[1:], minimum, maximum)
+            motion = PrescribedFlapping(frequency=frequency, left_lengths=lengths, right_lengths=lengths,
+                                        samples=samples, model=model)
+            average = cycle_average(aero, motion, float(z[0]), pitch)
+            cache[key] = trim_residuals(average, weight, config.reference_chord), average
+        return cache[key]
 
-    best = None
-    for start in config.starts:
-        solution = scipy.optimize.least_squares(
-            lambda z: evaluate(z, config.samples_per_cycle)[0], np.clip(start, lower, upper), bounds=(lower, upper),
-            x_scale=np.array([1.0, 0.2, 3e-3, 3e-3, 1e-3]), diff_step=1e-3, max_nfev=config.max_evaluations)
-        if best is None or solution.cost < best.cost:
-            best = solution
-    residuals, average = evaluate(best.x, config.final_samples)
-    return TrimResult(speed=float(best.x[0]), pitch=float(best.x[1]), regulator_lengths=[float(v) for v in best.x[2:]],
-                      residuals=[float(r) for r in residuals],
-                      trimmed=bool(np.all(np.abs(residuals) <= config.tolerance)), average=average)
+    def residuals(z):
+        return evaluate(z, config.samples_per_cycle)[0]
+
+    bounds = [tuple(config.speed_range)] + [(-1.0, 1.0)] * 3
+    start = np.array([config.start_speed, 0.0, 0.0, 0.0])
+    solution = scipy.optimize.minimize(lambda z: float(z[1:] @ z[1:]), start, method="SLSQP", bounds=bounds,
+                                       constraints=[{"type": "eq", "fun": residuals}],
+                                       options={"maxiter": config.max_iterations, "ftol": 1e-10})
+    z = solution.x
+    if not np.all(np.abs(residuals(z)) <= config.tolerance):
+        fallback = scipy.optimize.least_squares(residuals, start, bounds=tuple(np.array(bounds).T),
+                                                x_scale=np.array([1.0, 0.3, 0.3, 0.3]), diff_step=1e-3,
+                                                max_nfev=config.max_iterations)
+        z = fallback.x
+    final, average = evaluate(z, config.final_samples)
+    return TrimResult(speed=float(z[0]), pitch=float(pitch),
+                      regulator_lengths=[float(v) for v in np.clip(mid + half * z[1:], minimum, maximum)],
+                      residuals=[float(r) for r in final], trimmed=bool(np.all(np.abs(final) <= config.tolerance)),
+                      stroke_positions=[float(u) for u in z[1:]], average=average)

@@ -2,10 +2,10 @@
 
     aerobat-trim [--scenario scenarios/banking_turn.yaml] [--out aerobat_drake/models/trim.json]
 
-Runs aerobat_drake.trim.trim for the scenario's aerodynamics, masses and flapping frequency (the search
-is deterministic), prints the point and its residuals, and writes them to JSON; the scenario's initial
-condition is taken from that file. If the model cannot fly level, the file says so (`trimmed: false`)
-and holds the point closest to trim.
+Runs aerobat_drake.trim.trim for the scenario's aerodynamics, masses and flapping frequency at its pitch
+reference (the search is deterministic), prints the point and its residuals, and writes them to JSON; the
+scenario's initial condition is taken from that file. If the model cannot fly level there, the file says
+so (`trimmed: false`) and holds the point closest to trim.
 """
 
 import argparse
@@ -25,7 +25,8 @@ def main(argv=None) -> None:
     parser.add_argument("--out", type=Path, default=TRIM_FILE, help="JSON file to write")
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario)
-    result = trim(scenario.aero, scenario.plant.model, scenario.generator.frequency, scenario.trim)
+    result = trim(scenario.aero, scenario.plant.model, scenario.generator.frequency, scenario.reference.pitch,
+                  scenario.trim)
     data = dataclasses.asdict(result)
     data["high_alpha_model"] = scenario.aero.high_alpha_model
     write_json_atomically(args.out, data)
