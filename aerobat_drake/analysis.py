@@ -88,7 +88,12 @@ def solve_times(statistics: np.ndarray) -> np.ndarray:
 
 
 def banking_turn_metrics(handles: AerobatDiagram, logs: dict, wall_time: float, clamps: int) -> dict:
-    """The banking turn's metrics (angles in degrees), from the run's logs (VectorLogs by logger name)."""
+    """The banking turn's metrics (angles in degrees), from the run's logs (VectorLogs by logger name).
+
+    Any scenario works: without a controller (``control: false``, so no `reference` or `solve_statistics`
+    log) the roll errors and every ``mpc`` entry are None (null in JSON), as are the roll errors of a run
+    that ends before the tracking window 1.3–3.8 s and the statistics that need a complete flap cycle.
+    """
     from aerobat_drake.control import STATISTICS
 
     scenario = handles.scenario
@@ -96,17 +101,28 @@ def banking_turn_metrics(handles: AerobatDiagram, logs: dict, wall_time: float, 
     t = plant_log.sample_times()
     body = body_history(handles, plant_log.data())
     roll, pitch, yaw = body.roll_pitch_yaw.T
-    reference = logs["reference"].data().T
-    tracking = (t >= 1.3 - 1e-9) & (t < 3.8 - 1e-9)
-    roll_error = roll[tracking] - reference[tracking, 0]
+    roll_error = np.zeros(0)
+    if "reference" in logs:
+        reference = logs["reference"].data().T
+        tracking = (t >= 1.3 - 1e-9) & (t < 3.8 - 1e-9)
+        roll_error = roll[tracking] - reference[tracking, 0]
     period = 1.0 / scenario.generator.frequency
     cycles = int(np.floor(t[-1] / period + 1e-9))
     amplitudes = [0.5 * np.ptp(pitch[(t >= k * period - 1e-9) & (t < (k + 1) * period - 1e-9)]) for k in range(cycles)]
     _, mean_velocity = cycle_means(t, body.v_WB[:, :2], period)
-    heading = np.unwrap(np.arctan2(mean_velocity[:, 1], mean_velocity[:, 0]))
-    statistics = logs["solve_statistics"].data().T
-    times_ms = 1e3 * solve_times(statistics)
-    last = statistics[-1]
+    heading = np.unwrap(np.arctan2(mean_velocity[:, 1], mean_velocity[:, 0])) if len(mean_velocity) else []
+    mpc = dict.fromkeys(("solves", "failures", "solve_ms_p50", "solve_ms_p99", "solve_ms_max"))
+    if "solve_statistics" in logs:
+        statistics = logs["solve_statistics"].data().T
+        times_ms = 1e3 * solve_times(statistics)
+        last = statistics[-1]
+        mpc = {
+            "solves": int(last[STATISTICS.index("solves")]),
+            "failures": int(last[STATISTICS.index("failures")]),
+            "solve_ms_p50": float(np.percentile(times_ms, 50)) if times_ms.size else None,
+            "solve_ms_p99": float(np.percentile(times_ms, 99)) if times_ms.size else None,
+            "solve_ms_max": float(np.max(times_ms)) if times_ms.size else None,
+        }
     return {
         "duration_s": float(t[-1]),
         "roll_rms_error_deg": float(np.degrees(np.sqrt(np.mean(roll_error**2)))) if roll_error.size else None,
@@ -116,13 +132,7 @@ def banking_turn_metrics(handles: AerobatDiagram, logs: dict, wall_time: float, 
         "yaw_change_deg": float(np.degrees(yaw[-1] - yaw[0])),
         "course_change_deg": float(np.degrees(heading[-1] - heading[0])) if len(heading) > 1 else None,
         "displacement_m": [float(v) for v in body.p_WB[-1] - body.p_WB[0]],
-        "mpc": {
-            "solves": int(last[STATISTICS.index("solves")]),
-            "failures": int(last[STATISTICS.index("failures")]),
-            "solve_ms_p50": float(np.percentile(times_ms, 50)) if times_ms.size else None,
-            "solve_ms_p99": float(np.percentile(times_ms, 99)) if times_ms.size else None,
-            "solve_ms_max": float(np.max(times_ms)) if times_ms.size else None,
-        },
+        "mpc": mpc,
         "regulator_clamps": int(clamps),
         "loop_closure_max_gap_m": max_loop_closure_gap(handles, plant_log.data()),
         "wall_s": float(wall_time),

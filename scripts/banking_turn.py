@@ -3,15 +3,18 @@
     aerobat-banking-turn [--scenario scenarios/banking_turn.yaml] [--duration 5.0] [--out results/banking_turn]
 
 Without --scenario it runs the code's defaults, which are the paper's banking turn (the same values as
-scenarios/banking_turn.yaml). Writes into the output folder:
+scenarios/banking_turn.yaml); any scenario runs (without a controller, without aerodynamics, any mount).
+Writes into the output folder:
 
-    metrics.json           the run's metrics (angles in degrees; see README)
+    metrics.json           the run's metrics (angles in degrees; see README); those that need the
+                           controller (roll error against the reference, `mpc`) are null without one
     logs.npz               every logged signal (time in `time_<name>`, samples in `<name>`, columns = time)
     top_view.png           the horizontal trajectory with the robot drawn at intervals
-    states.png             position and orientation against the references
+    states.png             position and orientation (against the references, with a controller)
     wing_angles.png        shoulder and elbow angles and the regulator lengths, left against right
     frontal_before_bank.png, frontal_during_bank.png   frontal views with the aerodynamic force arrows
     vorticity_before_bank.png, vorticity_during_bank.png   wake vorticity near the wing tips over a cycle
+                           (these four with aerodynamics, for each cycle that the run lasts through)
     replay.html            a self-contained Meshcat replay with the force arrows
 """
 
@@ -58,12 +61,23 @@ def main(argv=None) -> None:
 
     t = logs["plant_state"].sample_times()
     body = body_history(handles, logs["plant_state"].data())
-    reference = logs["reference"]
+    reference = logs.get("reference")  # only with a controller
     plot_top_view(t, body.p_WB, body.roll_pitch_yaw, path=args.out / "top_view.png")
-    plot_states(t, body.p_WB, body.roll_pitch_yaw,
-                references=(reference.sample_times(), *reference.data()), path=args.out / "states.png")
+    plot_states(t, body.p_WB, body.roll_pitch_yaw, path=args.out / "states.png",
+                references=None if reference is None else (reference.sample_times(), *reference.data()))
     plot_wing_angles(t, wing_angle_history(handles, logs["plant_state"].data()),
                      logs["regulator_state"].data()[:6].T, path=args.out / "wing_angles.png")
+    if handles.aero is not None:  # the frontal views and vorticity maps draw the aerodynamics' logs
+        plot_aero_figures(scenario, handles, logs, t, body, args.out)
+    if meshcat is not None:
+        save_replay(meshcat, handles.visualizers, args.out / "replay.html", trail_W=body.p_WB)
+    print(json.dumps(metrics, indent=2))
+    print(f"wrote {args.out}/")
+
+
+def plot_aero_figures(scenario, handles, logs, t, body, out: Path) -> None:
+    """frontal_*.png and vorticity_*.png for one flap cycle before the bank and one during it (each one
+    only if the run lasts through that cycle)."""
     period = 1.0 / scenario.generator.frequency
     bank_start = scenario.reference.roll_steps[1][0] if len(scenario.reference.roll_steps) > 1 else 0.0
     phases = {"before_bank": max(0.0, bank_start - 2 * period), "during_bank": bank_start + 10 * period}
@@ -76,13 +90,9 @@ def main(argv=None) -> None:
             continue
         plot_frontal_snapshots(t, logs["strip_bound_vortex_W"].data().T, logs["strip_force_W"].data().T, body.p_WB,
                                body.roll_pitch_yaw, start + period * np.arange(8) / 8,
-                               path=args.out / f"frontal_{name}.png")
-        figure = plot_vorticity_phase_maps(wake, start, args.out / f"vorticity_{name}.png", period=period, vmax=vmax)
+                               path=out / f"frontal_{name}.png")
+        figure = plot_vorticity_phase_maps(wake, start, out / f"vorticity_{name}.png", period=period, vmax=vmax)
         vmax = vmax or figure.axes[0].collections[0].norm.vmax  # the same colour scale for both cycles
-    if meshcat is not None:
-        save_replay(meshcat, handles.visualizers, args.out / "replay.html", trail_W=body.p_WB)
-    print(json.dumps(metrics, indent=2))
-    print(f"wrote {args.out}/")
 
 
 if __name__ == "__main__":
