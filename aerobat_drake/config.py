@@ -129,6 +129,14 @@ def validate(config, path: str) -> None:
         own(path)
 
 
+def _yaml_problem(error) -> str:
+    """A YAML parse error in one line: what is wrong and where ("expected ... at line 3, column 2")."""
+    problem, mark = getattr(error, "problem", None), getattr(error, "problem_mark", None)
+    if problem is None or mark is None:
+        return str(error)
+    return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+
+
 def load_typed(schema, *, filename: str | Path | None = None, data: str | None = None, path: str = "scenario"):
     """Loads a config dataclass from a YAML file or string, then validates it.
 
@@ -142,7 +150,7 @@ def load_typed(schema, *, filename: str | Path | None = None, data: str | None =
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ConfigError(f"the YAML{where} does not parse: {e}") from e
+        raise ConfigError(f"the YAML{where} does not parse: {_yaml_problem(e)}") from e
     try:
         _check_yaml_against_schema(raw, schema, path)
     except ConfigError as e:

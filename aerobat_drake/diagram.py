@@ -27,7 +27,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer, VectorLogSink
 
 from aerobat_drake.aero import IndicialAero, add_indicial_aero
-from aerobat_drake.config import validate
+from aerobat_drake.config import ConfigError, validate
 from aerobat_drake.control import DEFAULT_MODEL_FILE, CollocationController, PredictionModel
 from aerobat_drake.reference import make_reference_source
 from aerobat_drake.sensors import BodySensor
@@ -98,7 +98,7 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
     controller = None
     if scenario.control:
         if scenario.plant.mount == "welded":
-            raise ValueError("scenario.control needs a body that can rotate (scenario.plant.mount is 'welded')")
+            raise ConfigError("scenario.control needs a body that can rotate (scenario.plant.mount is 'welded')")
         model = PredictionModel.load(scenario.prediction_model or DEFAULT_MODEL_FILE, scenario.regulators,
                                      scenario.generator)
         controller = builder.AddNamedSystem("controller", CollocationController(model, scenario.controller))

@@ -26,6 +26,7 @@ import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
 
 from aerobat_drake.analysis import banking_turn_metrics, body_history, wing_angle_history
+from aerobat_drake.cli import command
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.io import write_json_atomically, write_npz_atomically
 from aerobat_drake.plotting import (plot_frontal_snapshots, plot_states, plot_top_view, plot_vorticity_phase_maps,
@@ -35,6 +36,7 @@ from aerobat_drake.visualization import save_replay
 from aerobat_drake.wake import WakeHistory
 
 
+@command
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: the paper's banking turn)")

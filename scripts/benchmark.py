@@ -18,6 +18,7 @@ import math
 from pathlib import Path
 
 from aerobat_drake.benchmark import SECTIONS, benchmark_report, flatten_report
+from aerobat_drake.cli import command
 from aerobat_drake.io import write_json_atomically
 
 
@@ -35,6 +36,7 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
+@command
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=None,

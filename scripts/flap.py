@@ -13,6 +13,7 @@ from pathlib import Path
 
 
 from aerobat_drake.analysis import max_loop_closure_gap, wing_angle_history
+from aerobat_drake.cli import command
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.io import write_json_atomically, write_npz_atomically
 from aerobat_drake.plotting import plot_wing_angles
@@ -21,6 +22,7 @@ from aerobat_drake.scenario import load_scenario
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "flapping.yaml"
 
 
+@command
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=None,

@@ -23,6 +23,7 @@ import math
 import time
 
 from aerobat_drake.aero import AeroConfig, PrescribedFlapping
+from aerobat_drake.cli import command
 from aerobat_drake.io import write_json_atomically
 from aerobat_drake.model_file import ModelConfig
 from aerobat_drake.trim import GRAVITY, cycle_average
@@ -66,14 +67,17 @@ def _table(rows: list[dict], key: str, scale: float, fmt: str) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+@command
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--output", default="flight_envelope.json", help="JSON file to write")
     parser.add_argument("--samples", type=int, default=400, help="gait samples per flap cycle")
     parser.add_argument("--models", nargs="*", default=list(MODELS), choices=list(MODELS))
     parser.add_argument("--wing-plane-x", type=float, default=-0.042,
                         help="body x of the wing planes, m (sets the pitch moment, not the forces)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    if args.samples < 1:
+        parser.error(f"--samples {args.samples} is invalid: must be >= 1")
     weight = ModelConfig().total_mass * GRAVITY
     results = {"weight_N": weight, "air_density": 1.225, "frequency_Hz": 10.0, "samples": args.samples,
                "wing_plane_x": args.wing_plane_x,

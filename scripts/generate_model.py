@@ -1,8 +1,10 @@
 """Rewrites aerobat_drake/models/aerobat.sdf and its membrane meshes from the reference geometry."""
 
+from aerobat_drake.cli import command
 from aerobat_drake.model_file import write_model_files
 
 
+@command
 def main() -> None:
     for path in write_model_files():
         print(f"wrote {path}")

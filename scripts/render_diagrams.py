@@ -13,6 +13,7 @@ from pathlib import Path
 
 from pydrake.systems.primitives import VectorLogSink
 
+from aerobat_drake.cli import command
 from aerobat_drake.diagram import build_diagram
 from aerobat_drake.io import write_with
 from aerobat_drake.scenario import Scenario
@@ -40,6 +41,7 @@ def render(out: Path, scenario: Scenario | None = None) -> list[Path]:
     return written
 
 
+@command
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")

@@ -14,11 +14,13 @@ import json
 import math
 from pathlib import Path
 
+from aerobat_drake.cli import command
 from aerobat_drake.io import write_json_atomically
 from aerobat_drake.scenario import load_scenario
 from aerobat_drake.trim import TRIM_FILE, trim
 
 
+@command
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: the code's defaults)")

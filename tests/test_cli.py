@@ -1,0 +1,153 @@
+"""Bad input to a console script ends it with one line on stderr that names the problem and exit status 2:
+a scenario (or trim) file with an unknown key, a wrong type, an out-of-range value or text that does not
+parse, and a file that does not exist."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from aerobat_drake.cli import BAD_INPUT_STATUS, command
+from aerobat_drake.config import ConfigError
+from aerobat_drake_scripts import banking_turn, flap, identify_prediction_model, trim
+
+SCENARIO_SCRIPTS = {"aerobat-banking-turn": banking_turn, "aerobat-flap": flap, "aerobat-trim": trim}
+
+BAD_SCENARIOS = {  # file text, what the message must name
+    "unknown key": ("plant: {time_stepp: 1.0e-4}\n", "scenario.plant.time_stepp is not a known field"),
+    "wrong type": ("duration: fast\n", "scenario.duration = 'fast' is invalid: must be a number"),
+    "out of range": ("generator: {frequency: -10.0}\n", "scenario.generator.frequency = -10.0 is invalid"),
+    "nested out of range": ("regulators: {l3b_stroke: [0.02, 0.006]}\n", "scenario.regulators.l3b_stroke"),
+    "not YAML": ("plant: {time_step: [1.0e-4\n", "does not parse: expected ',' or ']'"),
+}
+
+BAD_TRIMS = {
+    "missing entry": ('{"speed": 0.7, "regulator_lengths": [0.006, 0.011, 0.0096]}', "trim.pitch is missing"),
+    "wrong type": ('{"speed": "fast", "pitch": 0.2, "regulator_lengths": [0.006, 0.011, 0.0096]}',
+                   "trim.speed = 'fast' is invalid: must be a number"),
+    "wrong length": ('{"speed": 0.7, "pitch": 0.2, "regulator_lengths": [0.006]}',
+                     "trim.regulator_lengths = [0.006] is invalid: must be a list of 3 numbers"),
+    "not JSON": ('{"speed": 0.7,', "does not parse"),
+}
+
+
+def single_error_line(capsys) -> str:
+    """The one line the program wrote to stderr (and nothing else)."""
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1, lines
+    assert ": error: " in lines[0]
+    return lines[0]
+
+
+def run_main(main, argv) -> int:
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    return exit_info.value.code
+
+
+@pytest.mark.parametrize("case", BAD_SCENARIOS)
+@pytest.mark.parametrize("program", SCENARIO_SCRIPTS)
+def test_a_bad_scenario_file_gives_one_line_naming_the_field_and_status_2(program, case, tmp_path, capsys):
+    text, expected = BAD_SCENARIOS[case]
+    scenario = tmp_path / "bad.yaml"
+    scenario.write_text(text)
+    out = tmp_path / "out"
+    assert run_main(SCENARIO_SCRIPTS[program].main, ["--scenario", str(scenario), "--out", str(out)]) == 2
+    line = single_error_line(capsys)
+    assert expected in line and str(scenario) in line
+    assert not out.exists()  # it stopped before running anything
+
+
+@pytest.mark.parametrize("program", SCENARIO_SCRIPTS)
+def test_a_missing_scenario_file_gives_one_line_naming_the_path_and_status_2(program, tmp_path, capsys):
+    missing = tmp_path / "no_such_scenario.yaml"
+    assert run_main(SCENARIO_SCRIPTS[program].main, ["--scenario", str(missing), "--out", str(tmp_path / "o")]) == 2
+    assert single_error_line(capsys).endswith(f"error: {missing}: No such file or directory")
+
+
+def test_a_folder_given_as_the_scenario_gives_one_line_and_status_2(tmp_path, capsys):
+    assert run_main(trim.main, ["--scenario", str(tmp_path), "--out", str(tmp_path / "trim.json")]) == 2
+    assert single_error_line(capsys).endswith(f"error: {tmp_path}: Is a directory")
+
+
+def test_an_inconsistent_scenario_found_while_building_gives_one_line_and_status_2(tmp_path, capsys):
+    scenario = tmp_path / "welded.yaml"
+    scenario.write_text("plant: {mount: welded}\n")  # with the default control: true
+    argv = ["--scenario", str(scenario), "--duration", "0.01", "--out", str(tmp_path / "o"), "--no-replay"]
+    assert run_main(banking_turn.main, argv) == 2
+    assert "scenario.control needs a body that can rotate" in single_error_line(capsys)
+
+
+@pytest.mark.parametrize("case", BAD_TRIMS)
+def test_identification_with_a_bad_trim_file_gives_one_line_and_status_2(case, tmp_path, capsys):
+    text, expected = BAD_TRIMS[case]
+    path = tmp_path / "trim.json"
+    path.write_text(text)
+    output = tmp_path / "model.json"
+    assert run_main(identify_prediction_model.main, ["--trim", str(path), "--output", str(output)]) == 2
+    line = single_error_line(capsys)
+    assert expected in line and str(path) in line
+    assert not output.exists()
+
+
+def test_identification_with_a_missing_trim_file_gives_one_line_and_status_2(tmp_path, capsys):
+    missing = tmp_path / "no_trim.json"
+    assert run_main(identify_prediction_model.main, ["--trim", str(missing), "--output", str(tmp_path / "m.json")]) == 2
+    assert single_error_line(capsys).endswith(f"error: {missing}: No such file or directory")
+
+
+def test_identification_with_too_few_samples_gives_one_line_and_status_2(tmp_path, capsys):
+    assert run_main(identify_prediction_model.main, ["--samples", "10", "--output", str(tmp_path / "m.json")]) == 2
+    assert "identification.samples_per_cycle = 10 is invalid" in single_error_line(capsys)
+
+
+def test_the_installed_entry_point_exits_2_with_one_line(tmp_path):
+    program = shutil.which("aerobat-banking-turn", path=str(Path(sys.executable).parent)) or \
+        shutil.which("aerobat-banking-turn")
+    if program is None:
+        pytest.skip("aerobat-banking-turn is not installed (pip install -e .)")
+    scenario = tmp_path / "bad.yaml"
+    scenario.write_text("plant:\n  time_step: 1.0e-4\n  wing: 3\n")
+    result = subprocess.run([program, "--scenario", str(scenario), "--out", str(tmp_path / "o")],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == BAD_INPUT_STATUS
+    (line,) = result.stderr.splitlines()
+    assert line.startswith("aerobat-banking-turn: error: scenario.plant.wing is not a known field")
+    assert line.endswith(f" in {scenario}")
+
+
+# ----- the decorator itself
+def test_command_collapses_a_message_into_one_line_under_the_programs_name(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["/somewhere/bin/aerobat-flap", "--scenario", "x.yaml"])
+
+    @command
+    def main(argv=None):
+        raise ConfigError("scenario.duration = -1.0 is invalid:\n  must be a finite number > 0")
+
+    assert run_main(main, []) == 2
+    assert capsys.readouterr().err == \
+        "aerobat-flap: error: scenario.duration = -1.0 is invalid: must be a finite number > 0\n"
+
+
+def test_command_passes_results_and_other_errors_through():
+    @command
+    def works(argv=None):
+        return argv
+
+    @command
+    def fails(argv=None):
+        raise RuntimeError("a bug keeps its traceback")
+
+    assert works(["a"]) == ["a"]
+    assert works.__name__ == "works"
+    with pytest.raises(RuntimeError, match="a bug"):
+        fails([])
+
+
+def test_a_bad_option_value_is_a_usage_error_with_status_2(capsys):
+    from aerobat_drake_scripts import flight_envelope
+
+    assert run_main(flight_envelope.main, ["--samples", "0"]) == 2
+    assert capsys.readouterr().err.splitlines()[-1].endswith("error: --samples 0 is invalid: must be >= 1")
