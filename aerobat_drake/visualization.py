@@ -3,8 +3,18 @@
 `add_visualization` adds Drake's `MeshcatVisualizer` on the Aerobat's SceneGraph and a
 `ForceArrowVisualizer` fed by `IndicialAero`'s per-strip forces and bound-vortex segments; both publish at
 `VisualizationConfig.publish_period` and record every publish (with its context time) into the Meshcat
-animation. `save_replay` ends the recording and writes `Meshcat.StaticHtml()`, a self-contained HTML
-replay, atomically.
+animation. `save_replay` ends the recording, places the camera on the body's path, and writes
+`Meshcat.StaticHtml()`, a self-contained HTML replay, atomically.
+
+Camera (`VisualizationConfig.camera`): Meshcat's camera orbits a target point that a recording cannot move
+(`Meshcat.SetCameraTarget` sends one `set_target` message; the animation keys only transforms and
+properties of scene-tree paths, and the orbit controls re-aim the camera at that fixed point every frame).
+So "follow" keeps the camera and its target fixed, looking at the body's first position p_WB(0) from
+`camera_offset`, and moves the world-fixed part of the scene instead: every frame of the animation gives
+/drake (robot, arrows, trail) and Meshcat's /Grid and /Axes the translation p_WB(0) − p_WB(t), so the body
+stays at the target (the centre of the view, and the point the mouse orbits about) while the grid moves
+past it; at t = 0 the scene is in world coordinates. "frame_path" moves nothing: the camera looks at the
+middle of the whole path from `camera_offset`'s direction, far enough back to see all of it.
 
 Arrow geometry: strip i's arrow starts at its quarter-chord point Q (the midpoint of its bound-vortex
 segment, where `IndicialAero` applies the force) and ends at Q + k·F_W, k = `force_scale` (m/N). In Meshcat
@@ -22,7 +32,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 
 from aerobat_drake.aero import IndicialAero
-from aerobat_drake.config import check_length, check_positive, check_range, validate
+from aerobat_drake.config import ConfigError, check_choice, check_length, check_positive, check_range, validate
 from aerobat_drake.io import write_with
 from aerobat_drake.plant import AerobatPlant
 
@@ -34,6 +44,10 @@ FORCE_ARROW_PREFIX = "/drake/aero_forces"
 """Meshcat path under which the force arrows live (the robot is under /drake/visualizer)."""
 TRAIL_PATH = "/drake/body_trail"
 """Meshcat path of the body's path drawn by `save_replay`."""
+FOLLOWED_SCENE_PATHS = ("/drake", "/Grid", "/Axes")
+"""The world-fixed parts of the scene tree, moved together by the "follow" camera."""
+CAMERAS = ("follow", "frame_path")
+"""Choices of `VisualizationConfig.camera`."""
 
 
 @dataclasses.dataclass
@@ -52,6 +66,13 @@ class VisualizationConfig:
     """Radius of an arrow's shaft, m (the head's base radius is 2.5 times it)."""
     record: bool = True
     """Record every publish into the Meshcat animation (needed for `save_replay`)."""
+    camera: str = "follow"
+    """The replay's camera (see the module's docstring): "follow" keeps the body at the centre of the view
+    throughout; "frame_path" shows the body's whole path from a fixed camera."""
+    camera_offset: list[float] = dataclasses.field(default_factory=lambda: [0.3, -0.8, 0.25])
+    """Position of the camera relative to the point it looks at, in W, m: the body ("follow"; from its right
+    side, a little ahead and above) or the middle of the path ("frame_path", moved further out along the
+    same direction as far as the path needs)."""
 
     def validate(self, path: str) -> None:
         check_range(f"{path}.publish_period", self.publish_period, 1e-4, 1.0)
@@ -60,6 +81,11 @@ class VisualizationConfig:
         for k, value in enumerate(self.arrow_rgba):
             check_range(f"{path}.arrow_rgba[{k}]", value, 0.0, 1.0)
         check_range(f"{path}.arrow_radius", self.arrow_radius, 1e-5, 0.05)
+        check_choice(f"{path}.camera", self.camera, CAMERAS)
+        check_length(f"{path}.camera_offset", self.camera_offset, 3)
+        if not 0.05 <= float(np.linalg.norm(self.camera_offset)) <= 50.0:
+            raise ConfigError(f"{path}.camera_offset = {list(self.camera_offset)!r} is invalid: its length must "
+                              "lie in [0.05, 50] m")
 
     @property
     def frames_per_second(self) -> float:
@@ -195,27 +221,72 @@ def add_visualization(builder: DiagramBuilder, aerobat: AerobatPlant, aero: Indi
 
 
 def save_replay(meshcat: Meshcat, visualizers: ReplayVisualizers | None, path: str | Path,
-                trail_W: np.ndarray | None = None) -> Path:
-    """Stops the recording, publishes it as the Meshcat animation, and writes the self-contained HTML replay
-    (`Meshcat.StaticHtml()`) to `path` atomically.
+                trail_W: np.ndarray | None = None, trail_times: np.ndarray | None = None) -> Path:
+    """Stops the recording, places the camera on the body's path, publishes the recording as the Meshcat
+    animation, and writes the self-contained HTML replay (`Meshcat.StaticHtml()`) to `path` atomically.
 
     Args:
-        visualizers: the handles of `add_visualization` (None: whatever `meshcat` recorded).
-        trail_W: optional (K, 3) path of the body in W, m, drawn as a static line (the whole flight).
+        visualizers: the handles of `add_visualization` (None: whatever `meshcat` recorded, and the default
+            VisualizationConfig).
+        trail_W: optional (K, 3) path of the body in W, m: drawn as a static line (the whole flight), and
+            what the camera follows or frames (`config.camera`; without it, Meshcat's default camera).
+        trail_times: (K,) increasing sample times of `trail_W`, s; needed by the "follow" camera.
 
     Raises:
         ValueError: if `visualizers` was set up with `record = False` (the replay would be a still image),
-            or `trail_W` has the wrong shape.
+            `trail_W` has the wrong shape, or the "follow" camera has no `trail_times` of K times.
     """
     if visualizers is not None and not visualizers.config.record:
         raise ValueError("save_replay: the visualization was added with record = False, so there is no "
                          "animation to save")
+    config = visualizers.config if visualizers is not None else VisualizationConfig()
     meshcat.StopRecording()
     if trail_W is not None:
         trail_W = np.asarray(trail_W, dtype=float)
         if trail_W.ndim != 2 or trail_W.shape[1] != 3 or len(trail_W) < 2:
             raise ValueError(f"trail_W must have shape (K >= 2, 3), got {trail_W.shape}")
         meshcat.SetLine(TRAIL_PATH, np.ascontiguousarray(trail_W.T), line_width=2.0, rgba=Rgba(0.1, 0.3, 0.8, 1.0))
+        if config.camera == "follow":
+            follow_body(meshcat, trail_W, trail_times, config.camera_offset)
+        else:
+            frame_path(meshcat, trail_W, config.camera_offset)
     meshcat.PublishRecording()
     html = meshcat.StaticHtml()
     return write_with(path, lambda temporary: Path(temporary).write_text(html))
+
+
+def follow_body(meshcat: Meshcat, p_WB: np.ndarray, times: np.ndarray | None, camera_offset) -> None:
+    """The "follow" camera: the camera at p_WB(0) + camera_offset looking at p_WB(0), and in every frame of
+    the recording (from 0 to that of the last time) the translation p_WB(0) − p_WB(t) of each of
+    FOLLOWED_SCENE_PATHS (p_WB interpolated linearly at the frame's time, held beyond the samples); the
+    scene is left at the last frame's translation, as the robot is left at its last pose.
+
+    Args:
+        p_WB: (K, 3) the body's positions in W, m, at `times` (K increasing times, s).
+    """
+    if times is None or np.shape(times) != (len(p_WB),) or np.any(np.diff(times) <= 0):
+        raise ValueError(f"the follow camera needs the trail's {len(p_WB)} increasing sample times (trail_times)")
+    recording = meshcat.get_mutable_recording()
+    frames = np.arange(recording.frame(float(times[-1])) + 1)
+    t = frames / recording.frames_per_second()
+    p_WB_frames = np.column_stack([np.interp(t, times, p_WB[:, i]) for i in range(3)])
+    origin = p_WB[0]
+    for frame, p in zip(frames, p_WB_frames):
+        X_WS = RigidTransform(origin - p)  # the scene's placement that draws the body at `origin`
+        for scene_path in FOLLOWED_SCENE_PATHS:
+            recording.SetTransform(int(frame), scene_path, X_WS)
+    for scene_path in FOLLOWED_SCENE_PATHS:
+        meshcat.SetTransform(scene_path, RigidTransform(origin - p_WB_frames[-1]))
+    meshcat.SetCameraPose(origin + np.asarray(camera_offset, dtype=float), origin)
+
+
+def frame_path(meshcat: Meshcat, p_WB: np.ndarray, camera_offset, body_radius: float = 0.25) -> None:
+    """The "frame_path" camera: looks at the middle of the (K, 3) path p_WB's bounding box from the direction
+    of `camera_offset`, at its length or further, far enough that a sphere around the box (grown by
+    `body_radius`, m, the robot's half span and arrows) fits Meshcat's default field of view."""
+    low, high = p_WB.min(axis=0), p_WB.max(axis=0)
+    centre, radius = 0.5 * (low + high), 0.5 * float(np.linalg.norm(high - low)) + body_radius
+    half_fov = math.radians(Meshcat.PerspectiveCamera().fov) / 2  # vertical; the view is wider than high
+    offset = np.asarray(camera_offset, dtype=float)
+    distance = max(float(np.linalg.norm(offset)), 1.1 * radius / math.sin(half_fov))
+    meshcat.SetCameraPose(centre + distance * offset / np.linalg.norm(offset), centre)

@@ -15,7 +15,8 @@ Writes into the output folder:
     frontal_before_bank.png, frontal_during_bank.png   frontal views with the aerodynamic force arrows
     vorticity_before_bank.png, vorticity_during_bank.png   wake vorticity near the wing tips over a cycle
                            (these four with aerodynamics, for each cycle that the run lasts through)
-    replay.html            a self-contained Meshcat replay with the force arrows
+    replay.html            a self-contained Meshcat replay with the force arrows, its camera on the body
+                           (visualization.camera: follow, the default, or frame_path)
 """
 
 import argparse
@@ -72,7 +73,7 @@ def main(argv=None) -> None:
     if handles.aero is not None:  # the frontal views and vorticity maps draw the aerodynamics' logs
         plot_aero_figures(scenario, handles, logs, t, body, args.out)
     if meshcat is not None:
-        save_replay(meshcat, handles.visualizers, args.out / "replay.html", trail_W=body.p_WB)
+        save_replay(meshcat, handles.visualizers, args.out / "replay.html", trail_W=body.p_WB, trail_times=t)
     print(json.dumps(metrics, indent=2))
     print(f"wrote {args.out}/")
 

@@ -1,10 +1,12 @@
 """Meshcat replay: the arrow geometry against hand-computed cases, and a short free flight whose recorded
-animation (read back from the StaticHtml file) draws every strip's force from its quarter-chord point."""
+animation (read back from the StaticHtml file) draws every strip's force from its quarter-chord point and
+keeps the body at the camera's target; the camera that frames a whole path sees all of it."""
 
 import base64
 import math
 import re
 import struct
+import types
 
 import numpy as np
 import pytest
@@ -17,14 +19,15 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain, Multiplexer
 
 from aerobat_drake.aero import add_indicial_aero
+from aerobat_drake.analysis import body_history
 from aerobat_drake.config import ConfigError, validate
 from aerobat_drake.generator import Generator
 from aerobat_drake.plant import WING_BODIES, add_aerobat
 from aerobat_drake.regulators import RegulatorActuators
 from aerobat_drake.scenario import InitialCondition, Scenario
-from aerobat_drake.visualization import (FORCE_ARROW_PREFIX, MIN_ARROW_LENGTH, TRAIL_PATH, ForceArrowVisualizer,
-                                         VisualizationConfig, add_visualization, arrow_pose,
-                                         quarter_chord_points, save_replay)
+from aerobat_drake.visualization import (FOLLOWED_SCENE_PATHS, FORCE_ARROW_PREFIX, MIN_ARROW_LENGTH, TRAIL_PATH,
+                                         ForceArrowVisualizer, ReplayVisualizers, VisualizationConfig,
+                                         add_visualization, arrow_pose, quarter_chord_points, save_replay)
 
 
 # ----- a minimal MessagePack reader for the messages that Meshcat embeds in its StaticHtml
@@ -139,6 +142,9 @@ def test_quarter_chord_points_are_the_segment_midpoints():
     ("arrow_rgba", [1.0, 0.0, 0.0], r"visualization\.arrow_rgba"),
     ("arrow_rgba", [1.0, 0.0, 2.0, 1.0], r"visualization\.arrow_rgba\[2\]"),
     ("arrow_radius", 0.0, r"visualization\.arrow_radius"),
+    ("camera", "orbit", r"visualization\.camera = 'orbit' .* one of \['follow', 'frame_path'\]"),
+    ("camera_offset", [0.0, -1.0], r"visualization\.camera_offset"),
+    ("camera_offset", [0.0, 0.0, 0.0], r"visualization\.camera_offset = \[0\.0, 0\.0, 0\.0\] .* length"),
 ])
 def test_bad_config_names_the_field(field, value, message):
     config = VisualizationConfig(**{field: value})
@@ -193,7 +199,9 @@ def _free_flight(meshcat: Meshcat, config: VisualizationConfig):
     simulator.Initialize()
     simulator.AdvanceTo(DURATION)
     data = {name: logger.FindLog(root) for name, logger in logs.items()}
-    return visualizers, aero, {name: (log.sample_times(), log.data()) for name, log in data.items()}
+    out = {name: (log.sample_times(), log.data()) for name, log in data.items()}
+    out["p_WB"] = (out["plant_state"][0], body_history(types.SimpleNamespace(aerobat=aerobat), out["plant_state"][1]).p_WB)
+    return visualizers, aero, out
 
 
 @pytest.fixture(scope="module")
@@ -201,9 +209,9 @@ def replay(tmp_path_factory):
     meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
     config = VisualizationConfig()
     visualizers, aero, logs = _free_flight(meshcat, config)
-    times, plant_state = logs["plant_state"]
-    path = save_replay(meshcat, visualizers, tmp_path_factory.mktemp("replay") / "replay.html",
-                       trail_W=np.zeros((len(times), 3)) + np.arange(len(times))[:, None] * [0.002, 0.0, 0.0])
+    times, p_WB = logs["p_WB"]
+    path = save_replay(meshcat, visualizers, tmp_path_factory.mktemp("replay") / "replay.html", trail_W=p_WB,
+                       trail_times=times)
     html = path.read_text()
     return {"html": html, "messages": _messages(html), "visualizers": visualizers, "aero": aero, "logs": logs,
             "config": config}
@@ -271,6 +279,79 @@ def test_trail_is_drawn_as_a_line(replay):
     lines = [m for m in replay["messages"] if isinstance(m, dict) and m.get("type") == "set_object"
              and m["path"] == TRAIL_PATH]
     assert len(lines) == 1
+
+
+def y_up(p_W) -> list[float]:
+    """A point of Drake's z-up world W in the y-up world of three.js (the camera's coordinates)."""
+    x, y, z = p_W
+    return [x, z, -y]
+
+
+def camera_placement(messages) -> tuple[np.ndarray, np.ndarray]:
+    """(p_WC, p_WT): the camera's position and its target, in W, from the replay's last camera messages."""
+    (target,) = [m["value"] for m in messages if isinstance(m, dict) and m.get("type") == "set_target"]
+    position = [m["value"] for m in messages if isinstance(m, dict) and m.get("type") == "set_property"
+                and m["path"] == "/Cameras/default/rotated/<object>" and m["property"] == "position"][-1]
+    from_y_up = lambda v: np.array([v[0], -v[2], v[1]])  # noqa: E731
+    return from_y_up(position), from_y_up(target)
+
+
+def test_follow_camera_keeps_the_body_at_the_camera_target_in_every_frame(replay):
+    """The camera looks at the body's first position; each frame moves the scene (robot, grid, axes) by
+    p_WB(0) − p_WB(t), so that the recorded body is drawn at the camera's target all along."""
+    tracks = _tracks(replay["messages"])
+    times, p_WB = replay["logs"]["p_WB"]
+    assert np.linalg.norm(p_WB[-1] - p_WB[0]) > 0.05  # the body moves (2 m/s for 50 ms)
+    p_WC, p_WT = camera_placement(replay["messages"])
+    np.testing.assert_allclose(p_WT, p_WB[0], atol=1e-12)
+    np.testing.assert_allclose(p_WC - p_WT, VisualizationConfig().camera_offset, atol=1e-12)
+
+    body_path = next(p for p in tracks if p.startswith("/drake/visualizer/") and p.endswith("/body"))
+    body = tracks[body_path][".position"]
+    expected_frames = list(range(round(DURATION / replay["config"].publish_period) + 1))
+    for scene_path in FOLLOWED_SCENE_PATHS:
+        offsets = tracks[scene_path][".position"]
+        assert sorted(offsets) == expected_frames, scene_path
+        for frame in expected_frames:
+            # The scene's placement moves the recorded body (its pose in W) onto the camera's target.
+            np.testing.assert_allclose(np.add(offsets[frame], body[frame]), p_WT, atol=1e-9)
+            np.testing.assert_allclose(tracks[scene_path][".quaternion"][frame], [0.0, 0.0, 0.0, 1.0], atol=0)
+    # Left after the animation as at its last frame (the robot stays at its last pose).
+    (last,) = [m for m in replay["messages"] if isinstance(m, dict) and m.get("type") == "set_transform"
+               and m["path"] == "/drake"]
+    np.testing.assert_allclose(np.array(last["matrix"]).reshape(4, 4).T[:3, 3], tracks["/drake"][".position"][10])
+
+
+def test_frame_path_camera_sees_the_whole_path_from_its_middle(tmp_path):
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
+    config = VisualizationConfig(camera="frame_path")
+    meshcat.StartRecording(config.frames_per_second)
+    # A tumbling fall: 17 m down while drifting 1 m forward.
+    s = np.linspace(0.0, 1.0, 200)
+    p_WB = np.column_stack([s, 0.1 * np.sin(20 * s), -17.0 * s**2])
+    html = save_replay(meshcat, ReplayVisualizers(meshcat, None, None, config), tmp_path / "replay.html",
+                       trail_W=p_WB).read_text()
+    messages = _messages(html)
+    p_WC, p_WT = camera_placement(messages)
+    np.testing.assert_allclose(p_WT, 0.5 * (p_WB.min(axis=0) + p_WB.max(axis=0)), atol=1e-12)
+    view = (p_WT - p_WC) / np.linalg.norm(p_WT - p_WC)
+    np.testing.assert_allclose(-view, np.array(config.camera_offset) / np.linalg.norm(config.camera_offset),
+                               atol=1e-12)
+    half_fov = math.radians(Meshcat.PerspectiveCamera().fov) / 2
+    to_points = (p_WB - p_WC) / np.linalg.norm(p_WB - p_WC, axis=1)[:, None]
+    assert np.all(np.arccos(np.clip(to_points @ view, -1, 1)) < 0.95 * half_fov)  # every point in view
+    assert not any(isinstance(m, dict) and m.get("type") == "set_transform" and m["path"] in FOLLOWED_SCENE_PATHS
+                   for m in messages)  # the scene stays in world coordinates
+
+
+def test_follow_camera_needs_the_trail_times(tmp_path):
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
+    meshcat.StartRecording()
+    with pytest.raises(ValueError, match="trail_times"):
+        save_replay(meshcat, None, tmp_path / "replay.html", trail_W=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="trail_times"):
+        save_replay(meshcat, None, tmp_path / "replay.html", trail_W=np.zeros((3, 3)), trail_times=[0.0, 0.1, 0.1])
+    assert not (tmp_path / "replay.html").exists()
 
 
 def test_ports_are_named_and_sized():
