@@ -20,17 +20,19 @@ from kinematics.py; a link-planar point (a, b) with chordwise offset x is p_LQ =
 
 import dataclasses
 import math
+import typing
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import FixedOffsetFrame, JointActuatorIndex, PdControllerGains, RevoluteJoint
+from pydrake.multibody.tree import (FixedOffsetFrame, JointActuatorIndex, PdControllerGains, RevoluteJoint,
+                                    SpatialInertia, UnitInertia)
 from pydrake.systems.framework import Context, DiagramBuilder
 
-from aerobat_drake.config import check_choice, check_positive, check_range, validate
-from aerobat_drake.kinematics import ArmwingGeometry, armwing_rates, solve_armwing
+from aerobat_drake.config import check_choice, check_length, check_positive, check_range, validate
+from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, ArmwingGeometry, armwing_rates, solve_armwing
 from aerobat_drake.model_file import MODEL_URL, MODELS_DIR, SIDES, ModelConfig, aerobat_sdf, loop_closures
 
 REGULATOR_NAMES = tuple(f"{side}_{name}" for side, _ in SIDES for name in ("l3b", "l5a", "l5b"))
@@ -38,7 +40,7 @@ REGULATOR_NAMES = tuple(f"{side}_{name}" for side, _ in SIDES for name in ("l3b"
 CRANK_JOINTS = tuple(f"{side}_crank_joint" for side, _ in SIDES)
 WING_BODIES = tuple(f"{side}_{part}" for side, _ in SIDES for part in ("humerus", "radius"))
 """The bodies that carry membrane (and aerodynamic strips)."""
-MOUNTS = ("free", "welded", "roll_gimbal")
+MOUNTS = ("free", "welded", "roll_gimbal", "pitch_gimbal", "two_axis_gimbal")
 """Choices of `PlantConfig.mount`."""
 
 
@@ -49,11 +51,21 @@ class PlantConfig:
     time_step: float = 1e-4
     """Discrete step of the plant, s (the paper's integration step)."""
     mount: str = "free"
-    """How the body is held: "free" (free flight), "welded" to the world (bench tests of the linkage), or
-    "roll_gimbal" (a wind-tunnel test stand: a revolute joint at the body's centre of mass about its own x
-    axis, held at `gimbal_pitch`; only roll is free)."""
+    """How the body is held: "free" (free flight), "welded" to the world (bench tests of the linkage), or on
+    a wind-tunnel test stand with the body's centre of mass fixed: "roll_gimbal" (a revolute joint about
+    the body's own x axis, held at `gimbal_pitch`; only roll is free), "pitch_gimbal" (a revolute joint
+    about the world's y axis; only pitch is free) or "two_axis_gimbal" (pitch about the world's y axis,
+    then roll about the body's x axis, through a light gimbal ring; roll and pitch free, yaw held at 0)."""
     gimbal_pitch: float = math.radians(-10.0)
     """Pitch of the roll gimbal's axis, rad (Drake RollPitchYaw: −10° is 10° nose up, the paper's reference)."""
+    gimbal_pivot_B: typing.Optional[list[float]] = None
+    """Where a stand's gimbal holds the body: the pivot's position in B, m. Default (None): the robot's
+    centre of mass, averaged over a crank cycle at the nominal regulator lengths (about 25 mm behind and
+    8 mm below the body's own centre of mass), so that the weight makes no mean moment about the pivot,
+    as on a wind-tunnel balance mounted at the centre of mass."""
+    gimbal_ring_mass: float = 1e-4
+    """Mass of the two-axis gimbal's ring (between its pitch and roll joints), kg: light against the robot's
+    24 g, but not zero (a massless body between two joints would make the mass matrix singular)."""
     gravity: float = 9.81
     """Magnitude of gravity along −z of W, m/s²."""
     model: ModelConfig = dataclasses.field(default_factory=ModelConfig)
@@ -72,8 +84,10 @@ class PlantConfig:
         check_range(f"{path}.gravity", self.gravity, 0.0, 100.0)
         check_choice(f"{path}.mount", self.mount, MOUNTS)
         check_range(f"{path}.gimbal_pitch", self.gimbal_pitch, -math.pi / 2, math.pi / 2)
-        for name in ("crank_kp", "crank_kd", "regulator_kp", "regulator_kd"):
+        for name in ("crank_kp", "crank_kd", "regulator_kp", "regulator_kd", "gimbal_ring_mass"):
             check_positive(f"{path}.{name}", getattr(self, name))
+        if self.gimbal_pivot_B is not None:
+            check_length(f"{path}.gimbal_pivot_B", self.gimbal_pivot_B, 3)
 
 
 @dataclasses.dataclass
@@ -128,14 +142,26 @@ class AerobatPlant:
 
     def set_body_state(self, plant_context: Context, X_WB: RigidTransform, V_WB: SpatialVelocity) -> None:
         """Sets the body's pose and spatial velocity (in W) as far as its mount allows: all of it for a free
-        body, the roll angle and roll rate (about the body's x axis) on the roll gimbal, nothing if welded."""
+        body, the gimbals' angles and rates on a stand (roll about the body's x axis, pitch about the world's
+        y axis; of a two-axis stand's state, the part that R_WB = Ry(pitch) Rx(roll) can hold), nothing if
+        welded."""
         if self.config.mount == "free":
             self.plant.SetFreeBodyPose(plant_context, self.body, X_WB)
             self.plant.SetFreeBodySpatialVelocity(plant_context, self.body, V_WB)
-        elif self.config.mount == "roll_gimbal":
-            gimbal = self.plant.GetJointByName("roll_gimbal")
-            gimbal.set_angle(plant_context, RollPitchYaw(X_WB.rotation()).roll_angle())
-            gimbal.set_angular_rate(plant_context, float((X_WB.rotation().inverse() @ V_WB.rotational())[0]))
+        elif self.config.mount != "welded":
+            rpy = RollPitchYaw(X_WB.rotation())
+            w_B = X_WB.rotation().inverse() @ V_WB.rotational()
+            w_W = np.asarray(V_WB.rotational())
+            if self.config.mount == "roll_gimbal":
+                joints = [("roll_gimbal", rpy.roll_angle(), w_B[0])]
+            elif self.config.mount == "pitch_gimbal":
+                joints = [("pitch_gimbal", rpy.pitch_angle(), w_W[1])]
+            else:  # R_WB = Ry(pitch) Rx(roll): ω_W = pitch rate ŷ_W + roll rate x̂_B
+                joints = [("pitch_gimbal", rpy.pitch_angle(), w_W[1]), ("roll_gimbal", rpy.roll_angle(), w_B[0])]
+            for name, angle, rate in joints:
+                joint = self.plant.GetJointByName(name)
+                joint.set_angle(plant_context, angle)
+                joint.set_angular_rate(plant_context, float(rate))
 
     def position_indices(self, names) -> list[int]:
         """Indices of the named joints' positions in the plant's q (and in its logged state)."""
@@ -182,6 +208,18 @@ class AerobatPlant:
         return P
 
 
+def mean_center_of_mass_B(model: ModelConfig = ModelConfig(), geometry: ArmwingGeometry = ArmwingGeometry(),
+                          samples: int = 36) -> list[float]:
+    """The robot's centre of mass in B (m), averaged over a crank cycle at the nominal regulator lengths."""
+    aerobat = add_aerobat(DiagramBuilder(), PlantConfig(mount="welded", model=model), geometry)
+    plant, context = aerobat.plant, aerobat.plant.CreateDefaultContext()
+    total = np.zeros(3)
+    for angle in np.linspace(0.0, 2 * math.pi, samples, endpoint=False):
+        aerobat.set_posture(context, angle, np.tile(NOMINAL_REGULATOR_LENGTHS, 2))
+        total += plant.CalcCenterOfMassPositionInWorld(context)
+    return [float(v) for v in total / samples]
+
+
 def add_aerobat(builder: DiagramBuilder, config: PlantConfig = PlantConfig(),
                 geometry: ArmwingGeometry = ArmwingGeometry()) -> AerobatPlant:
     """Adds the Aerobat's MultibodyPlant (discrete, SAP) and a SceneGraph to `builder`; finalizes it."""
@@ -201,12 +239,22 @@ def add_aerobat(builder: DiagramBuilder, config: PlantConfig = PlantConfig(),
         (model_instance,) = parser.AddModelsFromString(aerobat_sdf(config.model, geometry), "sdf")
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -config.gravity])
     body = plant.GetBodyByName("body", model_instance)
+    if config.mount.endswith("gimbal"):
+        pivot = mean_center_of_mass_B(config.model, geometry) if config.gimbal_pivot_B is None else config.gimbal_pivot_B
+        body_pivot = plant.AddFrame(FixedOffsetFrame("gimbal_pivot", body.body_frame(), RigidTransform(np.asarray(pivot))))
     if config.mount == "welded":
         plant.WeldFrames(plant.world_frame(), body.body_frame())
     elif config.mount == "roll_gimbal":
         gimbal = plant.AddFrame(FixedOffsetFrame("gimbal_mount", plant.world_frame(),
                                                  RigidTransform(RotationMatrix.MakeYRotation(config.gimbal_pitch))))
-        plant.AddJoint(RevoluteJoint("roll_gimbal", gimbal, body.body_frame(), [1.0, 0.0, 0.0]))
+        plant.AddJoint(RevoluteJoint("roll_gimbal", gimbal, body_pivot, [1.0, 0.0, 0.0]))
+    elif config.mount == "pitch_gimbal":
+        plant.AddJoint(RevoluteJoint("pitch_gimbal", plant.world_frame(), body_pivot, [0.0, 1.0, 0.0]))
+    elif config.mount == "two_axis_gimbal":
+        m = config.gimbal_ring_mass
+        ring = plant.AddRigidBody("gimbal_ring", SpatialInertia(m, np.zeros(3), UnitInertia.SolidSphere(0.01)))
+        plant.AddJoint(RevoluteJoint("pitch_gimbal", plant.world_frame(), ring.body_frame(), [0.0, 1.0, 0.0]))
+        plant.AddJoint(RevoluteJoint("roll_gimbal", ring.body_frame(), body_pivot, [1.0, 0.0, 0.0]))
     # (GetJointActuatorIndices(model_instance) is empty before Finalize, so walk all actuators.)
     for index in range(plant.num_actuators()):
         actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(index))

@@ -27,7 +27,7 @@ def main(argv=None) -> None:
     parser.add_argument("--out", type=Path, default=TRIM_FILE, help="JSON file to write")
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario)
-    result = trim(scenario.aero, scenario.plant.model, scenario.generator.frequency, scenario.reference.pitch,
+    result = trim(scenario.aero, scenario.plant.model, scenario.generator.frequency, scenario.reference.initial_pitch,
                   scenario.trim)
     data = dataclasses.asdict(result)
     data["high_alpha_model"] = scenario.aero.high_alpha_model
