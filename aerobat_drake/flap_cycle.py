@@ -1,0 +1,297 @@
+"""The full model's flap-cycle map: the body's state at the start of a flap cycle → at the start of the next.
+
+The whole cascade without a controller (plant, generator, regulator servos, Σ_Aero; diagram.py) is run
+over one flap cycle T = 1/f from the generator's initial crank angle, the regulators holding their lengths
+(or following a new command from the cycle's start). Sampled once per cycle at the same crank phase, the
+flight is a discrete map x_{k+1} = P(x_k, Ω_k) (the stroboscopic or Poincaré map of the flapping flight):
+its fixed points are the robot's periodic flights, its Jacobians at a fixed point say which modes of the
+flight are unstable and how fast (eigenvalues per cycle) and what each regulator can do per cycle.
+
+The state of the map is the free body's, at the cycle's start (the wings' joints are set assembled at the
+crank angle; their motion is the linkage's):
+
+    x = [roll, pitch, ωx, ωy, ωz, vx, vy, vz]
+
+roll, pitch: Drake RollPitchYaw of R_WB (rad; positive pitch is nose down), ω_B the body's angular velocity
+expressed in B (rad/s), v the velocity of the body's origin (its centre of mass) in the heading frame
+(W turned by the body's yaw about z), m/s. The map does not depend on the yaw or the position, so they are
+not carried: each cycle starts at yaw 0 and the result is expressed in the heading frame at its end.
+
+The Wagner lag states are not part of x: each cycle starts from the *periodic* lag response of the given
+`xi`; a run also returns the periodic lag response along the motion it produced (solved from the
+system's own state-space form sampled along the cycle, aero.periodic_lag_response), so that iterating a
+fixed-point search converges the flow together with the body's motion.
+
+`periodic_flight` finds the full model's trimmed flight, the fixed point whose cycle-mean pitch and climb
+rate are prescribed, by Newton's method on finite differences of the map; the free regulator length (there
+are three regulators, the trim fixes two conditions beyond periodicity) is kept where the cycle-averaged
+trim (trim.py) put it. `linearize` returns the map's Jacobians there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import scipy.optimize
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.math import SpatialVelocity
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+from aerobat_drake.aero import periodic_lag_response
+
+STATE_NAMES = ("roll", "pitch", "wx_B", "wy_B", "wz_B", "vx", "vy", "vz")
+"""Entries of the map's state x."""
+LONGITUDINAL = (1, 3, 5, 7)
+"""Indices of [pitch, ωy, vx, vz] in x: the longitudinal flight of a symmetric gait."""
+LATERAL = (0, 2, 4, 6)
+"""Indices of [roll, ωx, ωz, vy] in x."""
+
+
+@dataclasses.dataclass
+class CycleResult:
+    """One flap cycle of the full model."""
+
+    state: np.ndarray
+    """x at the end of the cycle (STATE_NAMES), in the heading frame at the end."""
+    mean_roll_pitch: np.ndarray
+    """Cycle-mean [roll, pitch] over the cycle's samples, rad."""
+    mean_velocity_W: np.ndarray
+    """Mean velocity of the body's origin over the cycle (its displacement / T) in the starting heading
+    frame, m/s."""
+    pitch_range: tuple[float, float]
+    """Smallest and largest pitch over the cycle's samples, rad."""
+    xi_periodic: np.ndarray
+    """The periodic Wagner lag response along this cycle's motion, at its start."""
+
+
+class FlapCycleMap:
+    """Runs flap cycles of a scenario's diagram (built once; `scenario.control` must be False).
+
+    Args:
+        handles: from `diagram.build_diagram(scenario)`, with aerodynamics and without a controller.
+        samples: samples per cycle for the cycle means and the periodic lag response.
+    """
+
+    def __init__(self, handles, samples: int = 100):
+        if handles.controller is not None or handles.aero is None:
+            raise ValueError("FlapCycleMap needs a diagram with aerodynamics and without a controller")
+        self.handles = handles
+        self.scenario = handles.scenario
+        self.period = 1.0 / self.scenario.generator.frequency
+        self.samples = samples
+        self.simulator = Simulator(handles.diagram)
+        ApplySimulatorConfig(self.scenario.simulator, self.simulator)
+        self.context = self.simulator.get_mutable_context()
+        self._plant = handles.aerobat.plant
+        self._plant_context = self._plant.GetMyMutableContextFromRoot(self.context)
+        self._aero_context = handles.aero.GetMyMutableContextFromRoot(self.context)
+        self._commands = handles.diagram.GetInputPort("regulator_commands")
+
+    def _body(self):
+        """(X_WB, V_WB) of the body in W."""
+        body = self.handles.aerobat.body
+        return (self._plant.EvalBodyPoseInWorld(self._plant_context, body),
+                self._plant.EvalBodySpatialVelocityInWorld(self._plant_context, body))
+
+    def _start(self, x, lengths, xi, rates, wind) -> None:
+        scenario, aerobat = self.scenario, self.handles.aerobat
+        self.context.SetTime(0.0)
+        rates = np.zeros(6) if rates is None else np.asarray(rates, dtype=float)
+        aerobat.set_posture(self._plant_context, scenario.generator.initial_crank_angle, lengths,
+                            scenario.generator.crank_rate, rates)
+        self.handles.regulators.set_state(self.handles.regulators.GetMyMutableContextFromRoot(self.context), lengths,
+                                          rates)
+        self.handles.diagram.GetInputPort("wind_velocity_W").FixValue(
+            self.context, np.asarray(scenario.wind if wind is None else wind, dtype=float))
+        R_WB = RollPitchYaw(x[0], x[1], 0.0).ToRotationMatrix()
+        aerobat.set_body_state(self._plant_context, RigidTransform(R_WB, np.zeros(3)),
+                               SpatialVelocity(R_WB @ np.asarray(x[2:5]), np.asarray(x[5:8])))
+        self._aero_context.SetContinuousState(np.asarray(xi, dtype=float))
+
+    def run(self, x, lengths, xi, commands=None, rates=None, wind=None) -> CycleResult:
+        """One cycle from state x (8) with the regulators at `lengths` (6, m) moving at `rates` (6, m/s;
+        default at rest) and the Wagner states at `xi`; the regulators hold `lengths`, or follow `commands`
+        (6, m) from the cycle's start. `wind`: the wind in W for this cycle (default the scenario's), m/s."""
+        lengths = np.asarray(lengths, dtype=float)
+        self._start(x, lengths, xi, rates, wind)
+        self._commands.FixValue(self.context, lengths if commands is None else np.asarray(commands, dtype=float))
+        self.simulator.Initialize()
+        aero = self.handles.aero
+        n = self.samples
+        A, forcing, angles = [], [], []
+        for k in range(n):
+            if k:
+                self.simulator.AdvanceTo(self.period * k / n)
+            ss = aero.state_space(self._aero_context)
+            A.append(ss.A)
+            forcing.append(ss.B @ ss.y1)
+            angles.append(RollPitchYaw(self._body()[0].rotation()).vector())
+        self.simulator.AdvanceTo(self.period)
+        X_WB, V_WB = self._body()
+        rpy = RollPitchYaw(X_WB.rotation())
+        heading = RollPitchYaw(0.0, 0.0, rpy.yaw_angle()).ToRotationMatrix().inverse()
+        state = np.concatenate([[rpy.roll_angle(), rpy.pitch_angle()], X_WB.rotation().inverse() @ V_WB.rotational(),
+                                heading @ V_WB.translational()])
+        angles = np.unwrap(np.array(angles), axis=0)
+        xi_periodic = periodic_lag_response(np.array(A), np.array(forcing), self.period / n)[0]
+        return CycleResult(state=state, mean_roll_pitch=angles[:, :2].mean(axis=0),
+                           mean_velocity_W=np.asarray(X_WB.translation()) / self.period,
+                           pitch_range=(float(angles[:, 1].min()), float(angles[:, 1].max())), xi_periodic=xi_periodic)
+
+
+@dataclasses.dataclass
+class PeriodicFlight:
+    """A fixed point of the flap-cycle map: the full model's periodic (trimmed) flight."""
+
+    state: np.ndarray
+    """x at the start of each cycle (STATE_NAMES)."""
+    regulator_lengths: np.ndarray
+    """The three lengths [L3b, L5a, L5b] of both wings, m."""
+    xi: np.ndarray
+    """The periodic Wagner lag states at the cycle's start."""
+    mean_pitch: float
+    """Cycle-mean pitch, rad."""
+    mean_velocity: np.ndarray
+    """Cycle-mean velocity in the heading frame, m/s."""
+    pitch_range: tuple[float, float]
+    """Smallest and largest pitch over a cycle, rad."""
+    residuals: np.ndarray
+    """[x_{k+1} − x_k over the longitudinal entries (rad, rad/s, m/s, m/s), mean pitch − target (rad),
+    mean climb rate − target (m/s)] at the returned point."""
+    iterations: int
+
+
+_SCALES = np.array([0.01, 0.1, 0.01, 0.01, 0.01, 0.01])
+"""Typical sizes of the trim's residuals (rad, rad/s, m/s, m/s, rad, m/s), which scale them."""
+
+
+def periodic_orbit(cycle_map: FlapCycleMap, lengths, x0, xi0, tolerance: float = 1e-2,
+                   max_iterations: int = 20) -> tuple[np.ndarray, CycleResult]:
+    """The periodic flight with the regulators held at `lengths` (3 symmetric or 6, m): Newton's method on
+    x = P(x) over the longitudinal entries [pitch, ωy, vx, vz] (the lateral ones stay at x0's, zero for a
+    symmetric gait), finite-difference Jacobians, until the residual is within `tolerance` of the typical
+    sizes 0.01 rad, 0.1 rad/s, 0.01 m/s. Returns (x at the cycle's start, that cycle).
+
+    Raises:
+        RuntimeError: if Newton's method does not converge (naming the residual).
+    """
+    lengths = np.asarray(lengths, dtype=float)
+    lengths = np.tile(lengths, 2) if lengths.size == 3 else lengths
+    x, xi = np.array(x0, dtype=float), np.asarray(xi0, dtype=float)
+    rows = list(LONGITUDINAL)
+    steps = np.array([1e-3, 1e-2, 1e-3, 1e-3])
+    for _ in range(max_iterations):
+        result = cycle_map.run(x, lengths, xi)
+        r = result.state[rows] - x[rows]
+        if np.max(np.abs(r) / _SCALES[:4]) <= tolerance:
+            return x, result
+        J = np.zeros((4, 4))
+        for j in range(4):
+            dx = np.zeros(8)
+            dx[rows[j]] = steps[j]
+            J[:, j] = (cycle_map.run(x + dx, lengths, xi).state[rows] - result.state[rows]) / steps[j]
+        step = np.linalg.solve(J - np.eye(4), -r)
+        x[rows] += step / max(1.0, float(np.max(np.abs(step) / [0.05, 0.5, 0.3, 0.3])))
+        xi = result.xi_periodic
+    raise RuntimeError(f"periodic_orbit: no periodic flight with lengths {lengths.tolist()} m within "
+                       f"{max_iterations} Newton iterations; residual {r.tolist()} (pitch, ωy, vx, vz)")
+
+
+_UNKNOWN_SCALES = np.array([0.05, 0.5, 0.2, 0.2, 1e-3, 1e-3, 1e-3])
+"""Typical sizes of the unknowns [pitch, ωy, vx, vz, L3b, L5a, L5b] (rad, rad/s, m/s, m, m)."""
+
+
+def periodic_flight(cycle_map: FlapCycleMap, x0, lengths0, xi0, mean_pitch: float, climb_rate: float | None = 0.0,
+                    preferred_lengths=None, preference_weight: float = 1e-3, lower=None, upper=None,
+                    tolerance: float = 1e-3, outer_iterations: int = 4, max_evaluations: int = 200) -> PeriodicFlight:
+    """The full model's trimmed flight: [pitch, ωy, vx, vz] at the cycle's start and the three symmetric
+    regulator lengths such that the flight is periodic with the given cycle-mean pitch (rad) and climb rate
+    (m/s; None: whatever climb or sink the flight settles to).
+
+    Seven unknowns meet six (or five) conditions, so the lengths are also drawn, with the small `preference_weight`
+    (per half-stroke), towards `preferred_lengths` (default: mid-stroke): of the periodic flights the one
+    with the most stroke left on every regulator. Solved by SciPy's bounded least squares (trust region,
+    finite differences), the Wagner lag states held at a periodic response during each solve and updated
+    from the solution's own cycle between solves (`outer_iterations` at most, until the residuals are within
+    `tolerance` of their typical sizes).
+
+    Raises:
+        RuntimeError: if the residuals stay above the tolerance (naming them).
+    """
+    lower = np.full(3, -np.inf) if lower is None else np.asarray(lower, dtype=float)
+    upper = np.full(3, np.inf) if upper is None else np.asarray(upper, dtype=float)
+    preferred = (0.5 * (lower + upper) if preferred_lengths is None else np.asarray(preferred_lengths, dtype=float))
+    half_stroke = 0.5 * (upper - lower)
+    x = np.array(x0, dtype=float)
+    target = np.array([mean_pitch, 0.0 if climb_rate is None else climb_rate])
+    conditions_used = 6 if climb_rate is not None else 5
+    xi = np.asarray(xi0, dtype=float)
+
+    def unpack(z):
+        xs = x.copy()
+        xs[list(LONGITUDINAL)] = z[:4]
+        return xs, z[4:]
+
+    def conditions(z, xi):
+        xs, lengths = unpack(z)
+        result = cycle_map.run(xs, np.tile(lengths, 2), xi)
+        r = np.concatenate([result.state[list(LONGITUDINAL)] - z[:4],
+                            [result.mean_roll_pitch[1], result.mean_velocity_W[2]] - target])
+        return r[:conditions_used], result
+
+    def residuals(z, xi):
+        r, _ = conditions(z, xi)
+        return np.concatenate([r / _SCALES[:conditions_used], preference_weight * (z[4:] - preferred) / half_stroke])
+
+    z = np.concatenate([x[list(LONGITUDINAL)], np.clip(lengths0, lower, upper)])
+    bounds = (np.concatenate([np.full(4, -np.inf), lower]), np.concatenate([np.full(4, np.inf), upper]))
+    evaluations = 0
+    for _ in range(outer_iterations):
+        solution = scipy.optimize.least_squares(residuals, z, args=(xi,), bounds=bounds, x_scale=_UNKNOWN_SCALES,
+                                                diff_step=1e-4, max_nfev=max_evaluations, xtol=1e-10, verbose=0)
+        z, evaluations = solution.x, evaluations + solution.nfev
+        r, result = conditions(z, xi)
+        converged = bool(np.max(np.abs(r) / _SCALES[:conditions_used]) <= tolerance)
+        if converged and np.allclose(result.xi_periodic, xi, rtol=1e-3, atol=1e-6):
+            break
+        xi = result.xi_periodic
+    if not np.max(np.abs(r) / _SCALES[:conditions_used]) <= tolerance:
+        raise RuntimeError(f"periodic_flight: no periodic flight found at {z.tolist()}; residuals {r.tolist()} (pitch, ωy, vx, vz, "
+                           f"mean pitch, climb rate) after {evaluations} cycles")
+    xs, lengths = unpack(z)
+    return PeriodicFlight(state=xs, regulator_lengths=lengths, xi=result.xi_periodic,
+                          mean_pitch=float(result.mean_roll_pitch[1]), mean_velocity=result.mean_velocity_W,
+                          pitch_range=result.pitch_range, residuals=r, iterations=evaluations)
+
+
+def linearize(cycle_map: FlapCycleMap, flight: PeriodicFlight, state_steps=None, length_step: float = 1e-4,
+              servo: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Central-difference Jacobians (A (8, 8), B (8, 6)) of the map at a periodic flight.
+
+    B is the response to a change of the six regulator commands at the cycle's start: with `servo`, the
+    regulators start at the trim's lengths and follow the command through their servo dynamics (what a
+    controller acting once per cycle gets); without, the lengths themselves are changed at the start.
+    """
+    steps = np.array(state_steps if state_steps is not None else [1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-3, 1e-3, 1e-3])
+    lengths = np.tile(flight.regulator_lengths, 2)
+    A = np.zeros((8, 8))
+    for j in range(8):
+        dx = np.zeros(8)
+        dx[j] = steps[j]
+        plus = cycle_map.run(flight.state + dx, lengths, flight.xi).state
+        minus = cycle_map.run(flight.state - dx, lengths, flight.xi).state
+        A[:, j] = (plus - minus) / (2 * steps[j])
+    B = np.zeros((8, 6))
+    for j in range(6):
+        dl = np.zeros(6)
+        dl[j] = length_step
+        if servo:
+            plus = cycle_map.run(flight.state, lengths, flight.xi, commands=lengths + dl).state
+            minus = cycle_map.run(flight.state, lengths, flight.xi, commands=lengths - dl).state
+        else:
+            plus = cycle_map.run(flight.state, lengths + dl, flight.xi).state
+            minus = cycle_map.run(flight.state, lengths - dl, flight.xi).state
+        B[:, j] = (plus - minus) / (2 * length_step)
+    return A, B
