@@ -29,6 +29,11 @@ class GeneratorConfig:
         check_range(f"{path}.initial_crank_angle", self.initial_crank_angle, -2 * math.pi, 2 * math.pi)
 
     @property
+    def period(self) -> float:
+        """One flap cycle 1/f, s."""
+        return 1.0 / self.frequency
+
+    @property
     def crank_rate(self) -> float:
         """θ̇1, rad/s."""
         return 2 * math.pi * self.frequency

@@ -60,3 +60,73 @@ class BodySensor(LeafSystem):
         if self._wind.HasValue(context):
             v_W = v_W - self._wind.Eval(context)
         output.SetFromVector(self._poses.Eval(context)[self._body].rotation().inverse() @ v_W)
+
+
+class CycleMeanFilter(LeafSystem):
+    """The flap-cycle mean of a measured signal, for a controller that acts on the gait cycle's scale.
+
+    The flapping swings the body's attitude, rates and velocity within every cycle (pitch by several
+    degrees, the pitch rate by ~1 rad/s); a controller whose prediction is cycle-averaged must see the
+    cycle-mean state, not the phase of that swing. Every `period` this system stores its input; its output
+    is the mean over the last flap cycle T = N·period (trapezoidal rule over the N + 1 samples), corrected
+    for the half-cycle lag of a moving average:
+
+        x̂(t) = (1/N) [x(t − T)/2 + Σ_{k=1}^{N−1} x(t − k·period) + x(t)/2] + (x(t) − x(t − T))/2,
+
+    which is exact for a linear trend plus any T-periodic signal sampled at N points per cycle. Entries
+    listed in `angles` are unwrapped against the current sample first (so a yaw through ±π averages right).
+
+    Input port ``u`` (size), output port ``y`` (size, direct feedthrough of u: the current sample enters).
+    Discrete state: the last N samples (oldest first). `set_history` fills it, e.g. with a trimmed flight's
+    own cycle so that a run starting in that flight sees its cycle mean from the first tick; by default the
+    history is the first input held.
+    """
+
+    def __init__(self, size: int, cycle: float, period: float, angles=(), name: str = "cycle_mean_filter"):
+        super().__init__()
+        samples = cycle / period
+        if not (samples >= 2 and abs(samples - round(samples)) < 1e-6):
+            raise ValueError(f"CycleMeanFilter: the cycle ({cycle} s) must be a whole number >= 2 of sampling "
+                             f"periods ({period} s)")
+        self.set_name(name)
+        self._n, self._size = int(round(samples)), size
+        self._angles = np.asarray(angles, dtype=int)
+        self._input = self.DeclareVectorInputPort("u", size)
+        self._history = self.DeclareDiscreteState(np.zeros(self._n * size + 1))
+        self.DeclareVectorOutputPort("y", size, self._calc_output,
+                                     {self._input.ticket(), self.discrete_state_ticket(self._history)})
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._store)
+
+    @property
+    def samples_per_cycle(self) -> int:
+        """N."""
+        return self._n
+
+    def set_history(self, context: Context, samples) -> None:
+        """Sets the stored cycle: (N, size) samples at t − N·period … t − period, oldest first."""
+        samples = np.asarray(samples, dtype=float)
+        if samples.shape != (self._n, self._size):
+            raise ValueError(f"CycleMeanFilter.set_history needs ({self._n}, {self._size}) samples, got {samples.shape}")
+        context.SetDiscreteState(self._history, np.concatenate([samples.ravel(), [1.0]]))
+
+    def _samples(self, context: Context, current: np.ndarray) -> np.ndarray:
+        state = context.get_discrete_state(self._history).get_value()
+        if state[-1] != 1.0:  # no history yet: the current sample held
+            return np.tile(current, (self._n, 1))
+        samples = state[:-1].reshape(self._n, self._size).copy()
+        if self._angles.size:
+            a = self._angles
+            samples[:, a] += 2 * np.pi * np.round((current[a] - samples[:, a]) / (2 * np.pi))
+        return samples
+
+    def _calc_output(self, context: Context, output: BasicVector) -> None:
+        current = self._input.Eval(context)
+        samples = self._samples(context, current)
+        mean = (0.5 * samples[0] + samples[1:].sum(axis=0) + 0.5 * current) / self._n
+        output.SetFromVector(mean + 0.5 * (current - samples[0]))
+
+    def _store(self, context: Context, discrete_state) -> None:
+        current = self._input.Eval(context)
+        samples = self._samples(context, current)
+        discrete_state.get_mutable_vector(self._history).SetFromVector(
+            np.concatenate([samples[1:].ravel(), current, [1.0]]))

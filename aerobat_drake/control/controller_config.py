@@ -39,6 +39,10 @@ class ControllerConfig:
     how tightly SNOPT's relative optimality tolerance resolves the optimum."""
     command_weight: float = 1000.0
     """r, weight on |Ω_i − L_nom|² (1/m²): a regularisation (0 gives the paper's cost exactly)."""
+    cycle_mean_measurement: bool = False
+    """Feed the controller the flap-cycle mean of the measured attitude, rates and air velocity
+    (sensors.CycleMeanFilter) instead of their instantaneous values: for a cycle-averaged prediction model
+    (harmonics 0), which has no within-cycle swing to compare them with."""
     method: str = "sqp"
     """"sqp" (:class:`CollocationSQP`: quadratic programs on the linearised defects, within a 200 Hz
     budget) or "nlp" (:class:`CollocationProgram`: the solver iterates on the nonlinear program itself)."""
