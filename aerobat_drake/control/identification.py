@@ -87,6 +87,10 @@ class FullModelMoments:
     periodic steady state of the flow, not a transient.
     """
 
+    derivation = ("central differences of the full model's periodic moment about the CoM at each of "
+                  "samples_per_cycle crank angles, the body in steady motion; least-squares Fourier fit "
+                  "(aerobat_drake.control.identification)")
+
     def __init__(self, regulators=None, generator=None, plant_config=None, aero_config=None,
                  config: IdentificationConfig | None = None):
         from pydrake.systems.framework import DiagramBuilder
@@ -212,15 +216,85 @@ class FullModelMoments:
         return points, np.stack([self.cycle_moments(x) for x in points])
 
 
+class FlightCycleMoments:
+    """The full model's cycle-mean moment about the CoM in its own flight, for a cycle-averaged moment map.
+
+    Each sample is one flap cycle of the whole cascade (flap_cycle.FlapCycleMap: plant, aerodynamics,
+    regulator servos; the body free or on its stand) from the start of a periodic flight `flight`, with the
+    moment-map inputs x applied at the cycle's start: the regulators set to L_nom + d and moving at L̇ (their
+    servos then hold L_nom + d), the body's angular velocity changed by ω_B, and the air's velocity
+    relative to the body by v_B − v_B0 (as a change of the wind, which leaves the body's own motion as it
+    is). The cycle-mean moment is the robot's mean inertia times its mean angular acceleration over the
+    cycle, I (ω_B(T) − ω_B(0)) / T. Unlike `FullModelMoments`, whose body moves steadily, the body here
+    bobs and pitches with every wing beat as it does in flight, which changes the wings' airflow (the
+    mean lift of the free robot is about a third lower than that of a steadily moving one).
+
+    The map it gives is a cycle mean (one sample per cycle: `harmonics` must be 0). Angular velocities
+    about a stand's locked axes cannot change, and their moments come out zero.
+    """
+
+    derivation = ("the full model's cycle-mean angular acceleration over one flap cycle of its own flight "
+                  "(flap_cycle.FlapCycleMap) from a periodic flight, inputs applied at the cycle's start, "
+                  "times the mean inertia; least-squares fit of the cycle-mean map "
+                  "(aerobat_drake.control.identification)")
+
+    def __init__(self, cycle_map, flight, config: IdentificationConfig | None = None):
+        from pydrake.math import RollPitchYaw
+
+        self.config = config if config is not None else IdentificationConfig(harmonics=0)
+        if self.config.harmonics != 0:
+            raise ValueError("FlightCycleMoments samples cycle means: identification.harmonics must be 0")
+        self.config.validate("identification")
+        self.cycle_map, self.flight = cycle_map, flight
+        scenario = cycle_map.scenario
+        self.regulators, self.generator = scenario.regulators, scenario.generator
+        self.period = cycle_map.period
+        self.phases = np.array([self.generator.initial_crank_angle])
+        self.lengths_nominal = np.tile(np.asarray(flight.regulator_lengths, dtype=float), 2)
+        self._R_WB = RollPitchYaw(0.0, flight.mean_pitch, 0.0).ToRotationMatrix().matrix()
+        self._wind = np.asarray(scenario.wind, dtype=float)
+        self.air_velocity_nominal = self._R_WB.T @ (np.asarray(flight.mean_velocity) - self._wind)
+        self._inertia = FullModelMoments(self.regulators, self.generator, scenario.plant, scenario.aero,
+                                         IdentificationConfig(regulator_lengths=list(flight.regulator_lengths),
+                                                              samples_per_cycle=24, harmonics=0)).inertia()
+
+    def inertia(self) -> np.ndarray:
+        """The robot's rotational inertia about its CoM in B, mean over the nominal cycle, kg·m²."""
+        return self._inertia
+
+    def cycle_moments(self, x) -> np.ndarray:
+        """The cycle-mean moment (1, 3), N·m, for moment-map inputs x (18) applied at the cycle's start."""
+        x = np.asarray(x, dtype=float)
+        cycle_map, flight = self.cycle_map, self.flight
+        state = np.array(flight.state, dtype=float)
+        state[2:5] += x[12:15]
+        lengths = self.lengths_nominal + x[0:6]
+        result = cycle_map.run(state, lengths, flight.xi, rates=x[6:12], wind=self._wind - self._R_WB @ x[15:18])
+        return (self._inertia @ (result.state[2:5] - state[2:5]) / self.period)[None, :]
+
+    def lengths_nominal_for(self, x) -> np.ndarray:
+        """L = L_nom + d for moment-map inputs x, m."""
+        return self.lengths_nominal + np.asarray(x)[0:6]
+
+    def samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """(points (P, 18), moments (P, 1, 3)) at every point of :func:`sample_points`, the lengths kept
+        inside the strokes (a flight may sit at a stroke end; its differences there are one-sided)."""
+        lower, upper = self.regulators.stroke_limits()
+        points = np.array(sample_points(self.config, (lower, upper), self.lengths_nominal))
+        points[:, 0:6] = np.clip(points[:, 0:6], lower - self.lengths_nominal, upper - self.lengths_nominal)
+        return points, np.stack([self.cycle_moments(x) for x in points])
+
+
 def length_levels(config: IdentificationConfig, strokes=(LENGTHS_MIN, LENGTHS_MAX), nominal=None) -> tuple:
-    """Levels of d = L − L_nom per regulator (m): 0, ± the central-difference step, and the configured
-    fractions of the stroke, dropping stroke levels within half a step of another level."""
+    """Levels of d = L − L_nom per regulator (m): 0, ± the central-difference step (where it stays inside the
+    stroke: a nominal length at a stroke end has a one-sided level), and the configured fractions of the
+    stroke, dropping stroke levels within half a step of another level."""
     lower, upper = strokes
     nominal = config.lengths_nominal() if nominal is None else np.asarray(nominal, dtype=float)
     out = []
     for j in range(NUM_REGULATORS):
         step = config.steps[j]
-        levels = [-step, 0.0, step]
+        levels = [d for d in (-step, 0.0, step) if lower[j] - 1e-12 <= nominal[j] + d <= upper[j] + 1e-12]
         for f in config.stroke_fractions:
             d = lower[j] + f * (upper[j] - lower[j]) - nominal[j]
             if min(abs(d - v) for v in levels) > 0.5 * step:
@@ -292,8 +366,7 @@ def identify(sampler: FullModelMoments | None = None) -> tuple[PredictionModel, 
     validation = validation_error(model, sampler, np.concatenate([lengths - nominal, VALIDATION_POINT[6:]]))
     metadata = {
         "generated_by": "scripts/identify_prediction_model.py",
-        "derivation": "central differences of the full model's periodic moment about the CoM at each of "
-                      "samples_per_cycle crank angles, least-squares Fourier fit (aerobat_drake.prediction)",
+        "derivation": sampler.derivation,
         "settings": dataclasses.asdict(cfg),
         "fit": stats,
         "validation": validation,
