@@ -29,8 +29,10 @@ from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer,
 from aerobat_drake.aero import IndicialAero, add_indicial_aero
 from aerobat_drake.config import ConfigError, validate
 from aerobat_drake.control import DEFAULT_MODEL_FILE, CollocationController, PredictionModel
+from aerobat_drake.control.cycle_mpc import CycleMPC
+from aerobat_drake.control.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
 from aerobat_drake.reference import make_reference_source
-from aerobat_drake.sensors import BodySensor
+from aerobat_drake.sensors import BodySensor, CycleMeanFilter
 from aerobat_drake.visualization import ReplayVisualizers, add_visualization
 from aerobat_drake.generator import Generator
 from aerobat_drake.plant import AerobatPlant, add_aerobat
@@ -47,10 +49,12 @@ class AerobatDiagram:
     generator: Generator
     regulators: RegulatorActuators
     aero: IndicialAero | None
-    controller: CollocationController | None
+    controller: CollocationController | CycleMPC | None
     loggers: dict[str, VectorLogSink]
     visualizers: ReplayVisualizers | None
     scenario: Scenario
+    measurement_filters: dict[str, CycleMeanFilter] = dataclasses.field(default_factory=dict)
+    """The controller's cycle-mean filters ("body_state", "air_velocity"), if it has them."""
 
 
 def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> AerobatDiagram:
@@ -96,20 +100,34 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
         loggers["aero_force_B"] = LogVectorOutput(aero.get_total_force_output_port(), builder, scenario.log_period)
         loggers["aero_moment_B"] = LogVectorOutput(aero.get_total_moment_output_port(), builder, scenario.log_period)
     controller = None
+    filters = {}
     if scenario.control:
         if scenario.plant.mount == "welded":
             raise ConfigError("scenario.control needs a body that can rotate (scenario.plant.mount is 'welded')")
-        model = PredictionModel.load(scenario.prediction_model or DEFAULT_MODEL_FILE, scenario.regulators,
-                                     scenario.generator)
-        controller = builder.AddNamedSystem("controller", CollocationController(model, scenario.controller))
+        if scenario.controller_type == "cycle_mpc":
+            flap_cycle_model = FlapCycleModel.load(scenario.flap_cycle_model or DEFAULT_FLAP_CYCLE_MODEL_FILE)
+            controller = builder.AddNamedSystem("controller", CycleMPC(flap_cycle_model, scenario.cycle_mpc))
+        else:
+            model = PredictionModel.load(scenario.prediction_model or DEFAULT_MODEL_FILE, scenario.regulators,
+                                         scenario.generator)
+            controller = builder.AddNamedSystem("controller", CollocationController(model, scenario.controller))
         sensor = builder.AddSystem(BodySensor(aerobat))
         reference = builder.AddSystem(make_reference_source(scenario.reference, scenario.duration))
         sensor.connect(builder, aerobat)
         if aero is not None:
             builder.ConnectInput(wind_input, sensor.get_wind_velocity_input_port())
-        builder.Connect(sensor.GetOutputPort("body_state"), controller.body_state_input)
-        builder.Connect(sensor.GetOutputPort("crank_angle"), controller.crank_angle_input)
-        builder.Connect(sensor.GetOutputPort("air_velocity_B"), controller.air_velocity_input)
+        body_state, air_velocity = sensor.GetOutputPort("body_state"), sensor.GetOutputPort("air_velocity_B")
+        if scenario.controller_type == "collocation" and scenario.controller.cycle_mean_measurement:
+            for name, port, angles in (("body_state", body_state, (0, 1, 2)), ("air_velocity", air_velocity, ())):
+                mean = builder.AddSystem(CycleMeanFilter(port.size(), scenario.generator.period,
+                                                         scenario.controller.period, angles, f"{name}_cycle_mean"))
+                builder.Connect(port, mean.get_input_port())
+                filters[name] = mean
+            body_state, air_velocity = filters["body_state"].get_output_port(), filters["air_velocity"].get_output_port()
+        builder.Connect(body_state, controller.body_state_input)
+        if scenario.controller_type == "collocation":
+            builder.Connect(sensor.GetOutputPort("crank_angle"), controller.crank_angle_input)
+        builder.Connect(air_velocity, controller.air_velocity_input)
         builder.Connect(regulators.get_state_output_port(), controller.regulator_state_input)
         builder.Connect(reference.get_output_port(), controller.reference_input)
         builder.Connect(controller.command_output, regulators.get_commanded_lengths_input_port())
@@ -131,7 +149,8 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
     builder.ExportOutput(regulators.get_state_output_port(), "regulator_state")
     diagram = builder.Build()
     diagram.set_name("aerobat")
-    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, controller, loggers, visualizers, scenario)
+    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, controller, loggers, visualizers, scenario,
+                         filters)
 
 
 def set_initial_state(handles: AerobatDiagram, root_context) -> None:
@@ -147,6 +166,12 @@ def set_initial_state(handles: AerobatDiagram, root_context) -> None:
     handles.regulators.set_state(handles.regulators.GetMyMutableContextFromRoot(root_context), lengths)
     if handles.aero is not None:
         handles.diagram.GetInputPort("wind_velocity_W").FixValue(root_context, np.asarray(scenario.wind, dtype=float))
+        if initial.wagner_states:
+            aero_context = handles.aero.GetMyMutableContextFromRoot(root_context)
+            if len(initial.wagner_states) != aero_context.num_continuous_states():
+                raise ConfigError(f"scenario.initial.wagner_states has {len(initial.wagner_states)} entries; "
+                                  f"Σ_Aero has {aero_context.num_continuous_states()} lag states")
+            aero_context.SetContinuousState(np.asarray(initial.wagner_states, dtype=float))
     if handles.controller is None:
         handles.diagram.GetInputPort("regulator_commands").FixValue(
             root_context, np.asarray(scenario.regulator_commands, dtype=float))

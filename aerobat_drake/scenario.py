@@ -17,6 +17,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from aerobat_drake.config import check_choice, check_length, check_positive, check_range, load_typed
 from aerobat_drake.aero import AeroConfig
 from aerobat_drake.control import ControllerConfig
+from aerobat_drake.control.cycle_mpc import CycleMPCConfig
 from aerobat_drake.generator import GeneratorConfig
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
 from aerobat_drake.plant import PlantConfig
@@ -40,6 +41,9 @@ class InitialCondition:
     """ω_WB expressed in W, rad/s."""
     regulator_lengths: list[float] = dataclasses.field(default_factory=lambda: list(np.tile(NOMINAL_REGULATOR_LENGTHS, 2)))
     """[left L3b, L5a, L5b, right L3b, L5a, L5b] at t = 0, m."""
+    wagner_states: list[float] = dataclasses.field(default_factory=list)
+    """Σ_Aero's lag states ξ at t = 0 (empty: zero, the flow starting from rest); a trimmed start takes the
+    periodic response of its flight, so that the flow starts in step with the wings."""
 
     @classmethod
     def from_trim(cls, path: str | Path = TRIM_FILE) -> "InitialCondition":
@@ -53,6 +57,8 @@ class InitialCondition:
         for name in ("position", "roll_pitch_yaw", "velocity", "angular_velocity"):
             check_length(f"{path}.{name}", getattr(self, name), 3)
         check_length(f"{path}.regulator_lengths", self.regulator_lengths, 6)
+        if self.wagner_states:
+            check_length(f"{path}.wagner_states", self.wagner_states, len(self.wagner_states))
         for k, angle in enumerate(self.roll_pitch_yaw):
             check_range(f"{path}.roll_pitch_yaw[{k}]", angle, -math.pi, math.pi)
 
@@ -76,7 +82,14 @@ class Scenario:
     wind: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
     """Uniform wind velocity in W, m/s."""
     control: bool = True
-    """Close the loop with the collocation controller (False: the regulators hold `regulator_commands`)."""
+    """Close the loop with a controller (False: the regulators hold `regulator_commands`)."""
+    controller_type: str = "cycle_mpc"
+    """"cycle_mpc" (control/cycle_mpc.py: once per flap cycle, on the full model's flap-cycle map; what holds
+    the free flight) or "collocation" (control/controller.py: the paper's within-cycle collocation
+    program at 200 Hz)."""
+    cycle_mpc: CycleMPCConfig = dataclasses.field(default_factory=CycleMPCConfig)
+    flap_cycle_model: str = ""
+    """The cycle MPC's model (JSON, scripts/trim.py); empty: the one shipped in aerobat_drake/models."""
     controller: ControllerConfig = dataclasses.field(default_factory=ControllerConfig)
     reference: ReferenceConfig = dataclasses.field(default_factory=ReferenceConfig)
     visualization: VisualizationConfig = dataclasses.field(default_factory=VisualizationConfig)
@@ -99,6 +112,7 @@ class Scenario:
         check_length(f"{path}.regulator_commands", self.regulator_commands, 6)
         check_length(f"{path}.wind", self.wind, 3)
         check_positive(f"{path}.log_period", self.log_period)
+        check_choice(f"{path}.controller_type", self.controller_type, ("cycle_mpc", "collocation"))
         check_choice(f"{path}.simulator.integration_scheme", self.simulator.integration_scheme,
                      ("runge_kutta2", "runge_kutta3", "runge_kutta5", "explicit_euler", "semi_explicit_euler",
                       "implicit_euler", "radau3", "bogacki_shampine3", "velocity_implicit_euler"))
