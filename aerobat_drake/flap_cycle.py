@@ -295,3 +295,23 @@ def linearize(cycle_map: FlapCycleMap, flight: PeriodicFlight, state_steps=None,
             minus = cycle_map.run(flight.state, lengths - dl, flight.xi).state
         B[:, j] = (plus - minus) / (2 * length_step)
     return A, B
+
+
+def free_flight_trim(handles, lengths, speed: float, pitch: float, samples: int = 50
+                     ) -> tuple[PeriodicFlight, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The free robot's periodic flight with the regulators held at `lengths` (3, m), searched from level
+    flight at `speed` (m/s) and `pitch` (rad), and the map's Jacobians there: (flight, (A, B_held,
+    B_step)). `handles`: a diagram of the scenario without a controller."""
+    cycle_map = FlapCycleMap(handles, samples)
+    x0 = np.zeros(8)
+    x0[1], x0[5] = pitch, speed
+    xi0 = np.zeros(handles.aero.num_continuous_states())
+    xi0 = cycle_map.run(x0, np.tile(lengths, 2), xi0).xi_periodic
+    x, cycle = periodic_orbit(cycle_map, lengths, x0, xi0)
+    flight = PeriodicFlight(state=x, regulator_lengths=np.asarray(lengths, dtype=float), xi=cycle.xi_periodic,
+                            mean_pitch=float(cycle.mean_roll_pitch[1]), mean_velocity=cycle.mean_velocity_W,
+                            pitch_range=cycle.pitch_range, residuals=cycle.state[list(LONGITUDINAL)] - x[list(LONGITUDINAL)],
+                            iterations=0)
+    A, B_step = linearize(cycle_map, flight, servo=True)
+    _, B_held = linearize(cycle_map, flight, servo=False)
+    return flight, (A, B_held, B_step)

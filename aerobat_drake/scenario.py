@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import SimulatorConfig
 
 from aerobat_drake.config import check_choice, check_length, check_positive, check_range, load_typed
@@ -47,11 +48,15 @@ class InitialCondition:
 
     @classmethod
     def from_trim(cls, path: str | Path = TRIM_FILE) -> "InitialCondition":
-        """Level flight at the trim point that scripts/trim.py wrote: body at the origin with the trim's
-        pitch, moving at the trim's speed along +x of W, not rotating, regulators at the trim's lengths."""
-        data = json.loads(Path(path).read_text())
-        return cls(roll_pitch_yaw=[0.0, data["pitch"], 0.0], velocity=[data["speed"], 0.0, 0.0],
-                   regulator_lengths=list(data["regulator_lengths"]) * 2)
+        """The free robot's periodic flight that scripts/trim.py wrote, at the start of a wing beat: the body
+        at the origin with that flight's attitude, angular velocity and velocity (heading along +x of W),
+        the regulators at its lengths, the Wagner lag states at its periodic response."""
+        flight = json.loads(Path(path).read_text())["free_flight"]
+        x = np.asarray(flight["state"], dtype=float)
+        R_WB = RollPitchYaw(x[0], x[1], 0.0).ToRotationMatrix().matrix()
+        return cls(roll_pitch_yaw=[float(x[0]), float(x[1]), 0.0], velocity=[float(v) for v in x[5:8]],
+                   angular_velocity=[float(v) for v in R_WB @ x[2:5]],
+                   regulator_lengths=list(flight["regulator_lengths"]) * 2, wagner_states=list(flight["wagner_states"]))
 
     def validate(self, path: str) -> None:
         for name in ("position", "roll_pitch_yaw", "velocity", "angular_velocity"):
@@ -61,6 +66,11 @@ class InitialCondition:
             check_length(f"{path}.wagner_states", self.wagner_states, len(self.wagner_states))
         for k, angle in enumerate(self.roll_pitch_yaw):
             check_range(f"{path}.roll_pitch_yaw[{k}]", angle, -math.pi, math.pi)
+
+
+def reference_at_trim(path: str | Path = TRIM_FILE) -> ReferenceConfig:
+    """The paper's roll reference with the pitch held at the mean pitch of the free flight in `path`."""
+    return ReferenceConfig(pitch_steps=[[0.0, float(json.loads(Path(path).read_text())["free_flight"]["mean_pitch"])]])
 
 
 @dataclasses.dataclass
@@ -91,7 +101,9 @@ class Scenario:
     flap_cycle_model: str = ""
     """The cycle MPC's model (JSON, scripts/trim.py); empty: the one shipped in aerobat_drake/models."""
     controller: ControllerConfig = dataclasses.field(default_factory=ControllerConfig)
-    reference: ReferenceConfig = dataclasses.field(default_factory=ReferenceConfig)
+    reference: ReferenceConfig = dataclasses.field(default_factory=lambda: reference_at_trim())
+    """Default: the paper's roll steps at the free flight's own mean pitch (README, "Does it fly?": the
+    paper's −10° is beyond the free robot's pitch authority)."""
     visualization: VisualizationConfig = dataclasses.field(default_factory=VisualizationConfig)
     """The Meshcat replay (used when the diagram is built with a Meshcat)."""
     prediction_model: str = ""

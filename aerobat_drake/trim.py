@@ -38,7 +38,7 @@ from pydrake.multibody.math import SpatialVelocity
 
 from aerobat_drake.aero import (ROBOT_BODY_INDEX, AeroConfig, IndicialAero, PrescribedFlapping, periodic_lag_response,
                                 robot_strip_geometry)
-from aerobat_drake.config import check_interval, check_positive, check_range
+from aerobat_drake.config import check_interval, check_length, check_positive, check_range
 from aerobat_drake.kinematics import REGULATOR_STROKES
 from aerobat_drake.model_file import ModelConfig
 
@@ -108,6 +108,9 @@ def cycle_average(config: AeroConfig, motion: PrescribedFlapping, speed: float, 
 class TrimConfig:
     """The trim search: level flight at a prescribed pitch with the most stroke left on every regulator."""
 
+    pitch: float = math.radians(-10.0)
+    """Body pitch of the cycle-averaged trim, rad (Drake convention, positive nose down): the paper's −10°
+    reference, 10° nose up."""
     speed_range: list[float] = dataclasses.field(default_factory=lambda: [0.3, 5.0])
     """Bounds on the forward speed, m/s."""
     start_speed: float = 2.0
@@ -121,8 +124,16 @@ class TrimConfig:
     """Largest |residual| of a trimmed flight (2 % of the weight, of W·c_ref for the moment)."""
     max_iterations: int = 60
     """Iterations of the constrained search (and of the fallback least squares)."""
+    free_flight_lengths: list[float] = dataclasses.field(default_factory=lambda: [7.384e-3, 10.4e-3, 11.526e-3])
+    """[L3b, L5a, L5b] (both wings, m) of the free robot's periodic flight that the banking turn starts from
+    and its cycle-scale controller is linearised at (flap_cycle.periodic_orbit) [A]. The free robot cannot
+    fly level at the paper's pitch inside the strokes: its least-squares trimmed flight at a −10° mean
+    pitch needs L5a below its minimum (flap_cycle.periodic_flight). These lengths are where that search
+    went once L5a was kept 0.6 mm inside its stroke: the free flight nearest the paper's pitch, mean pitch
+    −5.4° (nose up), sinking 0.27 m/s at 2.1 m/s, L5b 0.13 mm below its maximum."""
 
     def validate(self, path: str) -> None:
+        check_range(f"{path}.pitch", self.pitch, -math.pi / 2, math.pi / 2)
         check_interval(f"{path}.speed_range", *self.speed_range, within=(0.0, 20.0))
         check_range(f"{path}.start_speed", self.start_speed, *self.speed_range)
         check_positive(f"{path}.samples_per_cycle", self.samples_per_cycle)
@@ -130,6 +141,9 @@ class TrimConfig:
         check_positive(f"{path}.reference_chord", self.reference_chord)
         check_positive(f"{path}.tolerance", self.tolerance)
         check_positive(f"{path}.max_iterations", self.max_iterations)
+        check_length(f"{path}.free_flight_lengths", self.free_flight_lengths, 3)
+        for k, (length, stroke) in enumerate(zip(self.free_flight_lengths, REGULATOR_STROKES)):
+            check_range(f"{path}.free_flight_lengths[{k}]", length, stroke.minimum, stroke.maximum)
 
 
 @dataclasses.dataclass

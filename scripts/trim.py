@@ -1,11 +1,18 @@
-"""Finds the trimmed forward flight that the banking turn starts from, and writes it as versioned data.
+"""Finds the flights the banking turn starts from and writes them as versioned data.
 
     aerobat-trim [--scenario scenarios/banking_turn.yaml] [--out aerobat_drake/models/trim.json]
+                 [--model-out aerobat_drake/models/flap_cycle_model.json]
 
-Runs aerobat_drake.trim.trim for the scenario's aerodynamics, masses and flapping frequency at its pitch
-reference (the search is deterministic), prints the point and its residuals, and writes them to JSON; the
-scenario's initial condition is taken from that file. If the model cannot fly level there, the file says
-so (`trimmed: false`) and holds the point closest to trim.
+Two trims of the scenario's robot (aerodynamics, masses, flapping frequency), both deterministic:
+
+1. the cycle-averaged trim (aerobat_drake.trim.trim): the gait prescribed on a body in steady flight at
+   `trim.pitch` (the paper's −10°), level flight with the most stroke left on every regulator;
+2. the free robot's periodic flight (aerobat_drake.flap_cycle.free_flight_trim): the whole cascade with
+   its body free, the regulators held at `trim.free_flight_lengths`, solved for the state that repeats
+   every wing beat, and the flap-cycle map linearised there (the cycle MPC's model, `--model-out`).
+
+The scenario's default initial condition is the free flight's state at a cycle's start (with its Wagner
+lag states), and its default pitch reference that flight's mean pitch.
 """
 
 import argparse
@@ -14,7 +21,12 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
+
 from aerobat_drake.cli import command
+from aerobat_drake.control.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
+from aerobat_drake.diagram import build_diagram
+from aerobat_drake.flap_cycle import free_flight_trim
 from aerobat_drake.io import write_json_atomically
 from aerobat_drake.scenario import load_scenario
 from aerobat_drake.trim import TRIM_FILE, trim
@@ -24,20 +36,47 @@ from aerobat_drake.trim import TRIM_FILE, trim
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: the code's defaults)")
-    parser.add_argument("--out", type=Path, default=TRIM_FILE, help="JSON file to write")
+    parser.add_argument("--out", type=Path, default=TRIM_FILE, help="trim JSON file to write")
+    parser.add_argument("--model-out", type=Path, default=DEFAULT_FLAP_CYCLE_MODEL_FILE,
+                        help="flap-cycle model JSON file to write")
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario)
-    result = trim(scenario.aero, scenario.plant.model, scenario.generator.frequency, scenario.reference.initial_pitch,
+    result = trim(scenario.aero, scenario.plant.model, scenario.generator.frequency, scenario.trim.pitch,
                   scenario.trim)
+    print(f"cycle-averaged trim: U = {result.speed:.3f} m/s, pitch = {math.degrees(result.pitch):+.2f} deg "
+          f"(positive nose down), lengths = {[round(v * 1e3, 3) for v in result.regulator_lengths]} mm; residuals "
+          f"[thrust/W, lift/W - 1, M/(W c)] = {[round(r, 4) for r in result.residuals]}; "
+          f"{'trimmed' if result.trimmed else 'NOT trimmed'}")
+
+    free = dataclasses.replace(scenario, control=False, initial=dataclasses.replace(
+        scenario.initial, wagner_states=[]))
+    lengths = np.asarray(scenario.trim.free_flight_lengths, dtype=float)
+    flight, (A, B_held, B_step) = free_flight_trim(build_diagram(free), lengths, result.speed, result.pitch)
+    lower, upper = scenario.regulators.stroke_limits()
+    model = FlapCycleModel(A=A, B_held=B_held, B_step=B_step, state=flight.state, lengths=np.tile(lengths, 2),
+                           mean_pitch=flight.mean_pitch, mean_velocity=flight.mean_velocity,
+                           period=scenario.generator.period, lengths_min=lower, lengths_max=upper,
+                           metadata={"generated_by": "aerobat-trim (scripts/trim.py)",
+                                     "derivation": "central differences of one flap cycle of the full model "
+                                                   "(aerobat_drake.flap_cycle.linearize) at its periodic flight",
+                                     "eigenvalue_magnitudes": sorted(np.abs(np.linalg.eigvals(A)).tolist())[::-1]})
+    model.to_json(args.model_out)
     data = dataclasses.asdict(result)
     data["high_alpha_model"] = scenario.aero.high_alpha_model
+    data["free_flight"] = {
+        "state": flight.state.tolist(), "state_names": ["roll", "pitch", "wx_B", "wy_B", "wz_B", "vx", "vy", "vz"],
+        "regulator_lengths": flight.regulator_lengths.tolist(), "wagner_states": flight.xi.tolist(),
+        "mean_pitch": flight.mean_pitch, "mean_velocity": flight.mean_velocity.tolist(),
+        "pitch_range": list(flight.pitch_range), "periodicity_residuals": flight.residuals.tolist(),
+        "level": bool(abs(flight.mean_velocity[2]) <= 0.02),
+    }
     write_json_atomically(args.out, data)
-    print(json.dumps(data, indent=2))
-    print(f"U = {result.speed:.3f} m/s, pitch = {math.degrees(result.pitch):+.2f} deg (positive nose down), "
-          f"lengths = {[round(v * 1e3, 3) for v in result.regulator_lengths]} mm; residuals "
-          f"[thrust/W, lift/W - 1, M/(W c)] = {[round(r, 4) for r in result.residuals]}; "
-          f"{'trimmed' if result.trimmed else 'NOT trimmed: the model cannot fly level here'}")
-    print(f"wrote {args.out}")
+    v = flight.mean_velocity
+    print(f"free flight: mean pitch {math.degrees(flight.mean_pitch):+.2f} deg, speed {math.hypot(v[0], v[1]):.3f} m/s, "
+          f"climb {v[2]:+.3f} m/s, pitch swing [{math.degrees(flight.pitch_range[0]):.1f}, "
+          f"{math.degrees(flight.pitch_range[1]):.1f}] deg; map eigenvalues |λ| "
+          f"{[round(e, 3) for e in model.metadata['eigenvalue_magnitudes']]}")
+    print(f"wrote {args.out} and {args.model_out}")
 
 
 if __name__ == "__main__":

@@ -48,15 +48,19 @@ _log = logging.getLogger(__name__)
 class CycleMPCConfig:
     """Settings of :class:`CycleMPC` (SI units, radians)."""
 
-    horizon: int = 5
-    """N, flap cycles predicted (the paper's 5-step horizon, one step per wing beat)."""
+    horizon: int = 10
+    """N, flap cycles predicted (1 s): the terminal cost covers the rest, but the robot's slow pitch–climb
+    coupling needs a horizon of several cycles to be seen in the cost's running part."""
     state_weights: list[float] = dataclasses.field(default_factory=lambda: [
-        1.0 / math.radians(2.0)**2, 1.0 / math.radians(2.0)**2, 0.25, 0.25, 0.0, 0.0, 4.0, 4.0])
-    """Diagonal of Q for x = [roll, pitch, ωx, ωy, ωz, vx, vy, vz]: a 2° attitude error costs 1, as do a
-    2 rad/s rate about x or y and a 0.5 m/s sideslip or climb rate. The yaw rate and the forward speed
-    are free (a bank turns the robot; it may fly faster or slower)."""
-    command_weight: float = 1.0 / (3e-3)**2
-    """r, per m² of Ω − L* (a 3 mm offset from the periodic flight's lengths costs 1)."""
+        1.0 / math.radians(6.0)**2, 1.0 / math.radians(1.0)**2, 0.25, 4.0, 0.0, 4.0, 4.0, 25.0])
+    """Diagonal of Q for x = [roll, pitch, ωx, ωy, ωz, vx, vy, vz]: a 6° roll error costs 1, as do a 1°
+    pitch error, a 2 rad/s roll rate, a 0.5 rad/s pitch rate, a 0.5 m/s change of speed or sideslip and a
+    0.2 m/s change of climb rate; the yaw rate is free (a bank turns the robot). Pitch and climb weigh
+    most because the free robot departs nose-up once its climb rate or pitch run away and its
+    regulators saturate (README, "Does it fly?"); a stiffer roll weight banks faster and departs."""
+    command_weight: float = 1.0 / (1e-3)**2
+    """r, per m² of Ω − L* (a 1 mm offset from the periodic flight's lengths costs 1): keeps the gait near
+    the flight the model was linearised at, where the linear map holds."""
     command_change_weight: float = 1.0 / (1.5e-3)**2
     """s, per m² of change between cycles (a 1.5 mm step costs 1): keeps the gait's changes gradual."""
     solver: str = "osqp"
@@ -109,6 +113,7 @@ class CycleMPCProgram:
             raise RuntimeError(f"the {config.solver} solver is not available in this Drake build")
         self._options = SolverOptions()
         self._options.SetOption(OsqpSolver.id(), "verbose", 0)
+        self._options.SetOption(OsqpSolver.id(), "polishing", 0)
         self._options.SetOption(ClarabelSolver.id(), "verbose", False)
 
     def reference_state(self, roll: float, pitch: float) -> np.ndarray:
