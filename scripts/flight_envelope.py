@@ -13,8 +13,10 @@ aerobat_drake.trim.cycle_average), then the forces are averaged over the cycle:
 
     python scripts/flight_envelope.py [--output flight_envelope.json] [--samples 400]
 
-Prints one table per model and the conditions with thrust >= 0 and lift >= weight (and those with
-thrust >= 0 and 0.9 <= lift/weight < 1); writes all the numbers as JSON (atomically).
+Prints one table per lift law and planform layout and the conditions with thrust >= 0 and lift >= weight
+(and those with thrust >= 0 and 0.9 <= lift/weight < 1); writes all the numbers as JSON (atomically).
+The body moves steadily here: the free robot's body bobs with every wing beat, which costs it about a
+third of this lift (README, "Does it fly?").
 """
 
 import argparse
@@ -26,12 +28,14 @@ from aerobat_drake.aero import AeroConfig, PrescribedFlapping
 from aerobat_drake.cli import command
 from aerobat_drake.io import write_json_atomically
 from aerobat_drake.model_file import ModelConfig
+from aerobat_drake.planform import WingPlanform
 from aerobat_drake.trim import GRAVITY, cycle_average
 
 SPEEDS = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
 PITCHES_DEG = [-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0]
 
 MODELS = {
+    "normal_velocity": AeroConfig(high_alpha_model="normal_velocity"),
     "linear": AeroConfig(high_alpha_model="linear"),
     "limited_1.8": AeroConfig(high_alpha_model="limited", cl_max=1.8),
     "flat_plate_1.8": AeroConfig(high_alpha_model="flat_plate", cl_max=1.8),
@@ -39,7 +43,9 @@ MODELS = {
     "fitted_wagner": AeroConfig(high_alpha_model="fitted", lifting_line=False),
     "fitted_quasi_steady": AeroConfig(high_alpha_model="fitted", lifting_line=False, unsteady=False),
 }
-"""Model variants: Wagner + lifting line unless named; every one with the drag fit and ρ = 1.225."""
+"""Lift laws: Wagner + lifting line unless named; every one with the drag fit and ρ = 1.225."""
+LAYOUTS = ("reversed", "forward")
+"""The wing planform layouts (planform.py), each law flown on each."""
 
 
 def envelope_row(config: AeroConfig, speed: float, pitch_up_deg: float, motion: PrescribedFlapping) -> dict:
@@ -73,6 +79,7 @@ def main(argv=None) -> None:
     parser.add_argument("--output", default="flight_envelope.json", help="JSON file to write")
     parser.add_argument("--samples", type=int, default=400, help="gait samples per flap cycle")
     parser.add_argument("--models", nargs="*", default=list(MODELS), choices=list(MODELS))
+    parser.add_argument("--layouts", nargs="*", default=list(LAYOUTS), choices=list(LAYOUTS))
     parser.add_argument("--wing-plane-x", type=float, default=-0.042,
                         help="body x of the wing planes, m (sets the pitch moment, not the forces)")
     args = parser.parse_args(argv)
@@ -82,14 +89,15 @@ def main(argv=None) -> None:
     results = {"weight_N": weight, "air_density": 1.225, "frequency_Hz": 10.0, "samples": args.samples,
                "wing_plane_x": args.wing_plane_x,
                "speeds": SPEEDS, "pitches_up_deg": PITCHES_DEG, "models": {}}
-    motion = PrescribedFlapping(samples=args.samples, model=ModelConfig(wing_plane_x=args.wing_plane_x))
-    for name in args.models:
-        config = MODELS[name]
+    for layout, law in ((layout, law) for layout in args.layouts for law in args.models):
+        motion = PrescribedFlapping(samples=args.samples, model=ModelConfig(
+            wing_plane_x=args.wing_plane_x, planform=WingPlanform(layout=layout)))
+        config, name = MODELS[law], f"{law}/{layout}"
         start = time.perf_counter()
         rows = [envelope_row(config, u, p, motion) for u in SPEEDS for p in PITCHES_DEG]
         feasible = [r for r in rows if r["thrust_N"] >= 0.0 and r["lift_over_weight"] >= 1.0]
         nearly = [r for r in rows if r["thrust_N"] >= 0.0 and 0.9 <= r["lift_over_weight"] < 1.0]
-        results["models"][name] = {"config": dataclasses.asdict(config) | {"strips": "default"},
+        results["models"][name] = {"config": dataclasses.asdict(config), "layout": layout,
                                    "rows": rows, "feasible": feasible, "thrust_with_lift_over_0.9_weight": nearly}
         print(f"\n=== {name}  ({time.perf_counter() - start:.1f} s)")
         print(" thrust along the flight path, mN (negative = net drag); columns: pitch nose-up, deg")

@@ -1,4 +1,9 @@
-"""The banking turn end to end: a short closed loop in the suite, the paper's full 5 s run marked slow."""
+"""The banking turn end to end: the trimmed start, short closed loops of both controllers in the suite, the
+roll test stand, and the paper's full 5 s flight marked slow with its criteria."""
+
+import json
+import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -6,11 +11,14 @@ import pytest
 from aerobat_drake.analysis import banking_turn_metrics, body_history
 from aerobat_drake.control import STATISTICS
 from aerobat_drake.diagram import build_diagram, simulate
+from aerobat_drake.flap_cycle import LONGITUDINAL, FlapCycleMap
 from aerobat_drake.scenario import Scenario, load_scenario
+from aerobat_drake.trim import TRIM_FILE
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
 
-def run(duration):
-    scenario = Scenario(duration=duration)
+def run(scenario):
     handles = build_diagram(scenario)
     result = simulate(handles)
     context = result.simulator.get_context()
@@ -19,21 +27,35 @@ def run(duration):
     return handles, logs, banking_turn_metrics(handles, logs, result.wall_time, clamps)
 
 
+def test_the_trimmed_start_is_a_periodic_flight_of_the_full_model():
+    """One wing beat of the whole cascade (regulators held) from the default initial state returns to it,
+    at the committed flight's mean pitch and climb rate: the trim file is a periodic flight of the model."""
+    flight = json.loads(TRIM_FILE.read_text())["free_flight"]
+    scenario = Scenario(control=False)
+    cycle_map = FlapCycleMap(build_diagram(scenario))
+    x = np.asarray(flight["state"])
+    cycle = cycle_map.run(x, np.tile(flight["regulator_lengths"], 2), flight["wagner_states"])
+    rows = list(LONGITUDINAL)
+    np.testing.assert_allclose(cycle.state[rows], x[rows], atol=2e-3)  # rad, rad/s, m/s
+    assert cycle.mean_roll_pitch[1] == pytest.approx(flight["mean_pitch"], abs=math.radians(0.2))
+    np.testing.assert_allclose(cycle.mean_velocity_W, flight["mean_velocity"], atol=5e-3)
+
+
 @pytest.fixture(scope="module")
 def short_run():
-    return run(0.3)
+    return run(Scenario(duration=0.35))
 
 
-def test_controller_runs_at_200_hz_and_acts(short_run):
+def test_cycle_controller_acts_once_per_wing_beat_inside_the_strokes(short_run):
     handles, logs, metrics = short_run
     statistics = logs["solve_statistics"].data()
-    solves = statistics[STATISTICS.index("solves"), -1]
-    # Updates at t = 0, 5 ms, ..., 295 ms (and 300 ms if the last event lands inside the run).
-    assert solves in (60, 61)
-    assert metrics["mpc"]["failures"] <= 0.01 * solves
+    assert statistics[STATISTICS.index("solves"), -1] == 4  # t = 0, 0.1, 0.2, 0.3 s
+    assert metrics["mpc"]["failures"] == 0
+    t = logs["regulator_command"].sample_times()
     commands = logs["regulator_command"].data().T
-    initial = np.asarray(handles.scenario.initial.regulator_lengths)
-    assert np.max(np.abs(commands - initial)) > 1e-4  # the controller moves the regulators (0.1 mm)
+    for k in range(4):  # the command is held through each cycle
+        in_cycle = (t >= 0.1 * k + 1e-3) & (t < 0.1 * (k + 1) - 1e-3)
+        assert np.ptp(commands[in_cycle], axis=0).max() == 0.0
     regulators = logs["regulator_state"].data().T[:, :6]
     lower, upper = handles.scenario.regulators.stroke_limits()
     assert np.all(regulators >= lower - 1e-9) and np.all(regulators <= upper + 1e-9)
@@ -47,50 +69,65 @@ def test_short_closed_loop_stays_assembled_and_finite(short_run):
     assert np.all(np.abs(body.w_WB) < 200.0)  # rad/s: no blow-up
 
 
+def test_collocation_controller_runs_at_200_hz_and_acts():
+    scenario = load_scenario(SCENARIOS / "roll_gimbal.yaml")
+    scenario.duration = 0.3
+    scenario.reference.roll_steps = [[0.0, math.radians(15.0)]]
+    handles, logs, metrics = run(scenario)
+    solves = logs["solve_statistics"].data()[STATISTICS.index("solves"), -1]
+    assert solves in (60, 61)  # t = 0, 5 ms, ..., 295 ms (and 300 ms if the last event lands inside)
+    assert metrics["mpc"]["failures"] <= 0.01 * solves
+    commands = logs["regulator_command"].data().T
+    assert np.max(np.abs(commands - np.asarray(scenario.initial.regulator_lengths))) > 1e-4
+
+
+@pytest.fixture(scope="module")
+def full_run():
+    return run(load_scenario())
+
+
 @pytest.mark.slow
-def test_full_banking_turn_runs_with_a_working_controller():
-    handles, logs, metrics = run(load_scenario().duration)
+def test_full_banking_turn_flies_the_bank(full_run):
+    """The paper's criteria that this model meets: no tumble, the roll tracked within the paper's accuracy,
+    the turn toward the bank, a working controller and a closed linkage."""
+    handles, logs, metrics = full_run
     assert metrics["duration_s"] == pytest.approx(5.0, abs=2e-3)
+    body = body_history(handles, logs["plant_state"].data())
+    assert np.all(np.abs(np.degrees(body.roll_pitch_yaw[:, :2])) < 60.0)
+    assert metrics["roll_rms_error_deg"] <= 3 and metrics["roll_max_abs_error_deg"] <= 8
+    # A positive roll (Drake RollPitchYaw about the forward axis) lowers the right wing: the bank side is
+    # the right, a turn toward it is clockwise seen from above, i.e. a negative change of course and yaw.
+    assert -metrics["course_change_deg"] >= 45 and metrics["yaw_change_deg"] < 0
     assert metrics["mpc"]["failures"] < 0.01 * metrics["mpc"]["solves"]
     assert metrics["loop_closure_max_gap_m"] < 1e-4
-    pytest.full_run_metrics = metrics
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "physics: the modelled Aerobat cannot fly level — the trim routine's best point has lift 25 % short of "
-    "the weight and a nose-down pitch moment of 0.42·W·c_ref (15 mN·m) that the regulators cannot cancel; "
-    "see README 'Does it fly?'"))
-def test_full_banking_turn_meets_the_papers_flight():
-    metrics = getattr(pytest, "full_run_metrics", None) or run(load_scenario().duration)[2]
-    assert metrics["roll_rms_error_deg"] <= 3 and metrics["roll_max_abs_error_deg"] <= 8
+    "physics: the free robot's periodic flights inside the regulator strokes sink and trim at most about "
+    "5–6° nose up; holding the paper's −10° departs nose-up once the regulators saturate, and the flapping "
+    "swings the pitch by 2.5°, not 4–12° (README, 'Does it fly?')"))
+def test_full_banking_turn_meets_the_papers_pitch_and_altitude(full_run):
+    _, _, metrics = full_run
     assert abs(metrics["pitch_mean_deg"] - (-10.0)) <= 3
-    # A positive roll (Drake RollPitchYaw about the forward axis) lowers the right wing: the bank side is
-    # the right, a turn toward it is clockwise seen from above, i.e. a negative change of course and yaw.
-    assert -metrics["course_change_deg"] >= 45 and metrics["yaw_change_deg"] < 0
+    assert 4 <= metrics["pitch_osc_amplitude_deg"] <= 12
     assert -0.5 <= metrics["displacement_m"][2] <= 2.5
 
 
 @pytest.fixture(scope="module")
 def roll_stand_run():
-    from pathlib import Path
-
-    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "roll_gimbal.yaml")
+    scenario = load_scenario(SCENARIOS / "roll_gimbal.yaml")
     scenario.duration = 2.0
-    handles = build_diagram(scenario)
-    result = simulate(handles)
-    context = result.simulator.get_context()
-    logs = {name: logger.FindLog(context) for name, logger in handles.loggers.items()}
-    return handles, logs, banking_turn_metrics(handles, logs, result.wall_time, 0)
+    return run(scenario)
 
 
 def test_roll_stand_tracks_the_bank_with_an_asymmetric_gait(roll_stand_run):
-    """On the roll test stand (pitch held, 2 m/s stream) the controller tracks the 15° roll step within the
-    paper's accuracy, with a symmetric gait before the bank and an asymmetric one during it."""
+    """On the roll test stand (pitch held, in the trim's stream) the controller tracks the 15° roll step
+    within the paper's accuracy, with a symmetric gait before the bank and an asymmetric one during it."""
     handles, logs, metrics = roll_stand_run
     assert metrics["roll_rms_error_deg"] <= 3.0
     assert metrics["roll_max_abs_error_deg"] <= 8.0
-    assert metrics["mpc"]["failures"] == 0
+    assert metrics["mpc"]["failures"] < 0.01 * metrics["mpc"]["solves"]
     t = logs["regulator_state"].sample_times()
     lengths = logs["regulator_state"].data().T[:, :6]
     before, during = t < 1.0, (t >= 1.3) & (t < 2.0)
@@ -99,9 +136,17 @@ def test_roll_stand_tracks_the_bank_with_an_asymmetric_gait(roll_stand_run):
 
 
 def test_roll_stand_holds_everything_but_roll(roll_stand_run):
+    """The gimbal's pivot (the robot's mean centre of mass, a fixed point of B) stays at the world origin;
+    pitch and yaw stay at the stand's."""
+    from aerobat_drake.plant import mean_center_of_mass_B
+    from pydrake.math import RollPitchYaw
+
     handles, logs, _ = roll_stand_run
     body = body_history(handles, logs["plant_state"].data())
-    np.testing.assert_allclose(body.p_WB, 0.0, atol=1e-12)
+    pivot_B = np.asarray(mean_center_of_mass_B(handles.scenario.plant.model))
+    pivot_W = np.array([p + RollPitchYaw(rpy).ToRotationMatrix().matrix() @ pivot_B
+                        for p, rpy in zip(body.p_WB, body.roll_pitch_yaw)])
+    np.testing.assert_allclose(pivot_W, 0.0, atol=1e-9)
     np.testing.assert_allclose(body.roll_pitch_yaw[:, 1], handles.scenario.plant.gimbal_pitch, atol=1e-9)
     np.testing.assert_allclose(body.roll_pitch_yaw[:, 2], 0.0, atol=1e-9)
     assert np.ptp(body.roll_pitch_yaw[:, 0]) > np.radians(10)

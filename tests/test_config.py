@@ -64,13 +64,16 @@ def test_banking_turn_file_is_the_code_default():
     assert yaml_dump_typed(load_scenario(SCENARIOS / "banking_turn.yaml")) == yaml_dump_typed(Scenario())
 
 
-def test_default_initial_condition_is_the_trim_file():
+def test_default_initial_condition_and_pitch_are_the_trim_files_free_flight():
     import json
 
     from aerobat_drake.trim import TRIM_FILE
 
-    trim = json.loads(TRIM_FILE.read_text())
-    initial = Scenario().initial
-    assert initial.velocity == [trim["speed"], 0.0, 0.0]
-    assert initial.roll_pitch_yaw == [0.0, trim["pitch"], 0.0]
-    assert initial.regulator_lengths == trim["regulator_lengths"] * 2
+    flight = json.loads(TRIM_FILE.read_text())["free_flight"]
+    scenario = Scenario()
+    initial = scenario.initial
+    assert initial.roll_pitch_yaw == [flight["state"][0], flight["state"][1], 0.0]
+    assert initial.velocity == flight["state"][5:8]
+    assert initial.regulator_lengths == flight["regulator_lengths"] * 2
+    assert initial.wagner_states == flight["wagner_states"]
+    assert scenario.reference.pitch_steps == [[0.0, flight["mean_pitch"]]]

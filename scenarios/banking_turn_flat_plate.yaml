@@ -1,0 +1,6 @@
+# The banking turn of the default scenario with the bounded flat-plate lift law, C_L = pi sin(2 alpha) (zero
+# lift broadside), instead of the group's normal-velocity law: everything else is the default, including the
+# cycle MPC's flap-cycle model, which is the normal-velocity robot's (README, "Does it fly?": with this law
+# the wings make no net thrust at the paper's pitch, so there is no flight to trim and linearise).
+aero:
+  high_alpha_model: flat_plate
