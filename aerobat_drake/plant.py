@@ -252,7 +252,7 @@ def add_aerobat(builder: DiagramBuilder, config: PlantConfig = PlantConfig(),
         plant.AddJoint(RevoluteJoint("pitch_gimbal", plant.world_frame(), body_pivot, [0.0, 1.0, 0.0]))
     elif config.mount == "two_axis_gimbal":
         m = config.gimbal_ring_mass
-        ring = plant.AddRigidBody("gimbal_ring", SpatialInertia(m, np.zeros(3), UnitInertia.SolidSphere(0.01)))
+        ring = plant.AddRigidBody("gimbal_ring", model_instance, SpatialInertia(m, np.zeros(3), UnitInertia.SolidSphere(0.01)))
         plant.AddJoint(RevoluteJoint("pitch_gimbal", plant.world_frame(), ring.body_frame(), [0.0, 1.0, 0.0]))
         plant.AddJoint(RevoluteJoint("roll_gimbal", ring.body_frame(), body_pivot, [1.0, 0.0, 0.0]))
     # (GetJointActuatorIndices(model_instance) is empty before Finalize, so walk all actuators.)

@@ -148,3 +148,43 @@ def wing_momentum_scale(handles, log):
             H += L_WBo_W.Shift(p_WScm - X_WB.translation()).rotational()
         largest = max(largest, float(np.linalg.norm(H)))
     return largest
+
+
+@pytest.mark.parametrize("mount", ["pitch_gimbal", "two_axis_gimbal"])
+def test_a_stand_holds_the_robots_centre_of_mass_and_frees_only_its_axes(mount):
+    """0.1 s of flapping in a stream on a stand: the pivot (the robot's cycle-mean CoM, a point of B) stays
+    at the world origin, yaw stays 0, roll stays 0 on the pitch gimbal, and the free angles move."""
+    from pydrake.math import RollPitchYaw
+
+    from aerobat_drake.diagram import build_diagram, simulate
+    from aerobat_drake.plant import mean_center_of_mass_B
+    from aerobat_drake.scenario import load_scenario
+
+    scenario = load_scenario(data=f"""
+duration: 0.1
+control: false
+plant: {{mount: {mount}}}
+wind: [-2.5, 0.0, 0.0]
+initial: {{roll_pitch_yaw: [0.05, -0.17, 0.0], velocity: [0.0, 0.0, 0.0], angular_velocity: [0.0, 0.0, 0.0],
+          wagner_states: []}}
+""")
+    handles = build_diagram(scenario)
+    plant = handles.aerobat.plant
+    context = plant.CreateDefaultContext()
+    pivot_B = np.asarray(mean_center_of_mass_B())
+    result = simulate(handles)
+    log = handles.loggers["plant_state"].FindLog(result.simulator.get_context()).data()
+    rpy = []
+    for x in log.T:
+        plant.SetPositionsAndVelocities(context, x)
+        X_WB = plant.EvalBodyPoseInWorld(context, handles.aerobat.body)
+        np.testing.assert_allclose(X_WB.multiply(pivot_B), 0.0, atol=1e-9)
+        rpy.append(RollPitchYaw(X_WB.rotation()).vector())
+    rpy = np.array(rpy)
+    np.testing.assert_allclose(rpy[:, 2], 0.0, atol=1e-9)
+    assert rpy[0, 1] == pytest.approx(-0.17, abs=1e-9)
+    assert np.ptp(rpy[:, 1]) > np.radians(1.0)
+    if mount == "pitch_gimbal":
+        np.testing.assert_allclose(rpy[:, 0], 0.0, atol=1e-9)
+    else:
+        assert rpy[0, 0] == pytest.approx(0.05, abs=1e-9)

@@ -35,3 +35,25 @@ def test_cycle_average_does_not_depend_on_the_sampling_once_resolved(nominal_ave
     fine = cycle_average(AeroConfig(), PrescribedFlapping(samples=360), 2.0, math.radians(-10.0))
     for name in ("thrust", "lift", "pitch_moment"):
         assert getattr(fine, name) == pytest.approx(getattr(nominal_average, name), rel=0.03, abs=1e-3)
+
+
+def test_committed_cycle_averaged_trim_is_level_flight_at_the_papers_pitch():
+    """aerobat_drake/models/trim.json: re-evaluated at its point, the steady-body cycle average is level,
+    unaccelerated flight within the tolerance at the paper's −10° pitch, every regulator inside its stroke."""
+    import json
+
+    from aerobat_drake.kinematics import REGULATOR_STROKES
+    from aerobat_drake.model_file import ModelConfig
+    from aerobat_drake.trim import GRAVITY, TRIM_FILE, TrimConfig, trim_residuals
+
+    data = json.loads(TRIM_FILE.read_text())
+    config = TrimConfig()
+    assert data["pitch"] == pytest.approx(math.radians(-10.0)) and data["trimmed"]
+    lengths = data["regulator_lengths"]
+    for length, stroke in zip(lengths, REGULATOR_STROKES):
+        assert stroke.minimum < length < stroke.maximum
+    motion = PrescribedFlapping(left_lengths=lengths, right_lengths=lengths, samples=config.final_samples)
+    residuals = trim_residuals(cycle_average(AeroConfig(), motion, data["speed"], data["pitch"]),
+                               ModelConfig().total_mass * GRAVITY, config.reference_chord)
+    assert np.all(np.abs(residuals) <= config.tolerance)
+    np.testing.assert_allclose(residuals, data["residuals"], atol=1e-9)

@@ -114,6 +114,8 @@ class CycleMPCProgram:
         self._options = SolverOptions()
         self._options.SetOption(OsqpSolver.id(), "verbose", 0)
         self._options.SetOption(OsqpSolver.id(), "polishing", 0)
+        for name in ("eps_abs", "eps_rel"):  # the default 1e-3 leaves strokes violated by ~20 µm
+            self._options.SetOption(OsqpSolver.id(), name, 1e-8)
         self._options.SetOption(ClarabelSolver.id(), "verbose", False)
 
     def reference_state(self, roll: float, pitch: float) -> np.ndarray:
@@ -138,7 +140,7 @@ class CycleMPCProgram:
         self._cost.evaluator().UpdateCoefficients(self._hessian, gradient)
         result = self.solver.Solve(self.prog, guess, self._options)
         u = result.GetSolution(self.commands).reshape(n, 6) + m.lengths
-        return u, result
+        return np.clip(u, m.lengths_min, m.lengths_max), result  # the solver's round-off at a stroke end
 
 
 class CycleMPC(LeafSystem):

@@ -1,0 +1,156 @@
+"""The cycle-scale controller: its program against a hand-solved least-squares problem, its strokes, its
+reference, the shipped flap-cycle model against one wing beat of the full model, and the LeafSystem's
+failure policy and statistics."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from aerobat_drake.config import ConfigError, load_typed
+from aerobat_drake.control import STATISTICS
+from aerobat_drake.control.cycle_mpc import CycleMPC, CycleMPCConfig, CycleMPCProgram
+from aerobat_drake.control.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
+
+LOWER = np.array([5.877e-3, 9.792e-3, 8.759e-3] * 2)
+UPPER = np.array([20.13e-3, 18.428e-3, 11.655e-3] * 2)
+
+
+def toy_model(seed=3) -> FlapCycleModel:
+    """A random stable-ish map about mid-stroke lengths."""
+    rng = np.random.default_rng(seed)
+    A = 0.5 * np.eye(8) + 0.05 * rng.normal(size=(8, 8))
+    return FlapCycleModel(A=A, B_held=20.0 * rng.normal(size=(8, 6)), B_step=10.0 * rng.normal(size=(8, 6)),
+                          state=0.1 * rng.normal(size=8), lengths=0.5 * (LOWER + UPPER), mean_pitch=-0.1,
+                          mean_velocity=np.array([2.0, 0.0, -0.2]), period=0.1, lengths_min=LOWER, lengths_max=UPPER)
+
+
+def test_program_solves_the_least_squares_problem_it_states():
+    """With the strokes out of reach, the QP's commands minimise the stated cost: compare with the normal
+    equations of the same cost written as one stacked least-squares problem."""
+    model = toy_model()
+    config = CycleMPCConfig(horizon=4)
+    program = CycleMPCProgram(model, config)
+    rng = np.random.default_rng(5)
+    x = model.state + 1e-4 * rng.normal(size=8)
+    lengths = model.lengths + 1e-5 * rng.normal(size=6)
+    u, result = program.solve(x, lengths, roll=0.001, pitch=model.mean_pitch + 0.001)
+    assert result.is_success()
+    F, G = model.augmented
+    n = config.horizon
+    z0 = np.concatenate([x - model.state, lengths - model.lengths])
+    x_ref = program.reference_state(0.001, model.mean_pitch + 0.001) - model.state
+    Q = np.diag(config.state_weights)
+    P = program._weights[-14:, -14:] - np.pad(Q, ((0, 6), (0, 6)))  # the terminal block minus Q
+
+    def residuals(U):
+        U = U.reshape(n, 6)
+        z, rows, previous = z0, [], z0[8:]
+        for i in range(n):
+            rows.append(math.sqrt(config.command_weight) * U[i])
+            rows.append(math.sqrt(config.command_change_weight) * (U[i] - previous))
+            previous = U[i]
+            z = F @ z + G @ U[i]
+            rows.append(np.sqrt(config.state_weights) * (z[:8] - x_ref))
+        e = z - np.concatenate([x_ref, np.zeros(6)])
+        rows.append(np.linalg.cholesky(P + 1e-15 * np.eye(14)).T @ e)
+        return np.concatenate(rows)
+
+    # the residuals are affine in U: solve by least squares on their Jacobian
+    U0 = np.zeros(6 * n)
+    r0 = residuals(U0)
+    J = np.stack([residuals(U0 + np.eye(6 * n)[k]) - r0 for k in range(6 * n)], axis=1)
+    expected = np.linalg.lstsq(J, -r0, rcond=None)[0].reshape(n, 6) + model.lengths
+    assert np.all((expected > LOWER) & (expected < UPPER))
+    np.testing.assert_allclose(u, expected, atol=1e-6 * np.abs(expected - model.lengths).max() + 1e-10)
+
+
+def test_commands_stay_inside_the_strokes_when_the_reference_asks_too_much():
+    model = toy_model()
+    program = CycleMPCProgram(model, CycleMPCConfig())
+    u, result = program.solve(model.state, model.lengths, roll=math.radians(80.0), pitch=-1.2)
+    assert result.is_success()
+    assert np.all(u >= LOWER - 1e-9) and np.all(u <= UPPER + 1e-9)
+    assert np.any(np.isclose(u, LOWER, atol=1e-7) | np.isclose(u, UPPER, atol=1e-7))  # a stroke is active
+
+
+def test_reference_is_the_periodic_flight_at_the_references_roll_and_mean_pitch():
+    model = toy_model()
+    program = CycleMPCProgram(model, CycleMPCConfig())
+    x = program.reference_state(0.2, -0.3)
+    assert x[0] == 0.2
+    assert x[1] == pytest.approx(-0.3 + model.state[1] - model.mean_pitch)  # the cycle's start, not its mean
+    np.testing.assert_array_equal(x[2:], model.state[2:])
+    u, _ = program.solve(model.state, model.lengths, roll=model.state[0], pitch=model.mean_pitch)
+    np.testing.assert_allclose(u, np.tile(model.lengths, (program.config.horizon, 1)), atol=1e-9)  # at rest there
+
+
+def test_shipped_model_predicts_one_wing_beat_of_the_full_model():
+    """From the trimmed flight with the pitch 0.2° higher, the roll rate up by 0.05 rad/s and both L5b
+    commanded 0.05 mm longer, the linear map predicts the full model's state after one wing beat: within
+    15 % of each predicted change that is at least 10 % of the largest one. (A differential command
+    would show its second-order pitch response, a symmetric effect the linear map does not carry.)"""
+    from aerobat_drake.diagram import build_diagram
+    from aerobat_drake.flap_cycle import FlapCycleMap
+    from aerobat_drake.scenario import Scenario
+    from aerobat_drake.trim import TRIM_FILE
+
+    model = FlapCycleModel.load()
+    flight = json.loads(TRIM_FILE.read_text())["free_flight"]
+    cycle_map = FlapCycleMap(build_diagram(Scenario(control=False)))
+    dx = np.zeros(8)
+    dx[1], dx[2] = math.radians(0.2), 0.05
+    du = np.array([0.0, 0.0, 5e-5, 0.0, 0.0, 5e-5])
+    base = cycle_map.run(model.state, model.lengths, flight["wagner_states"]).state
+    moved = cycle_map.run(model.state + dx, model.lengths, flight["wagner_states"], commands=model.lengths + du).state
+    change, predicted = moved - base, model.A @ dx + model.B_step @ du
+    scale = np.abs(predicted).max()
+    large = np.abs(predicted) >= 0.1 * scale
+    assert large.sum() >= 3
+    np.testing.assert_allclose(change[large], predicted[large], rtol=0.15)
+    assert np.abs(change[~large] - predicted[~large]).max() < 0.05 * scale
+
+
+def test_model_file_round_trips_and_a_bad_one_is_named(tmp_path):
+    model = FlapCycleModel.load(DEFAULT_FLAP_CYCLE_MODEL_FILE)
+    path = tmp_path / "model.json"
+    model.to_json(path)
+    again = FlapCycleModel.load(path)
+    np.testing.assert_array_equal(again.A, model.A)
+    np.testing.assert_array_equal(again.lengths, model.lengths)
+    data = json.loads(path.read_text())
+    data["A"] = data["A"][:3]
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"model\.json.*FlapCycleModel\.A must have shape \(8, 8\)"):
+        FlapCycleModel.load(path)
+
+
+def test_controller_system_holds_the_last_command_on_a_failed_solve_and_counts_it():
+    model = toy_model()
+    controller = CycleMPC(model, CycleMPCConfig())
+    context = controller.CreateDefaultContext()
+    controller.body_state_input.FixValue(context, np.concatenate([model.state[:2], [0.0], model.state[2:5]]))
+    controller.regulator_state_input.FixValue(context, np.concatenate([model.lengths, np.zeros(6)]))
+    controller.reference_input.FixValue(context, [0.1, model.mean_pitch])
+    controller.air_velocity_input.FixValue(context, model.state[5:8])
+    updates = controller.EvalUniquePeriodicDiscreteUpdate(context)
+    first = updates.get_vector(0).CopyToVector()
+    context.SetDiscreteState(0, first)
+    context.SetDiscreteState(1, updates.get_vector(1).CopyToVector())
+    assert np.max(np.abs(first - model.lengths)) > 1e-6  # it acts on the roll reference
+    controller.body_state_input.FixValue(context, np.full(6, np.nan))
+    updates = controller.EvalUniquePeriodicDiscreteUpdate(context)
+    np.testing.assert_array_equal(updates.get_vector(0).CopyToVector(), first)
+    stats = updates.get_vector(1).CopyToVector()
+    assert stats[STATISTICS.index("solves")] == 2 and stats[STATISTICS.index("failures")] == 1
+    assert np.all(np.isfinite(stats))
+
+
+def test_config_names_bad_fields():
+    with pytest.raises(ConfigError, match=r"cycle_mpc\.state_weights"):
+        CycleMPCConfig(state_weights=[1.0] * 7).validate("cycle_mpc")
+    with pytest.raises(ConfigError, match=r"scenario\.cycle_mpc\.solver"):
+        from aerobat_drake.scenario import Scenario
+
+        load_typed(Scenario, data="cycle_mpc: {solver: gurobi}\n")
