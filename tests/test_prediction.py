@@ -448,3 +448,34 @@ def test_shipped_model_predicts_the_full_models_moment_over_one_cycle():
     assert relative[1] < 0.05
     assert np.all(relative < 0.2)
     np.testing.assert_allclose(sampler.inertia(), model.inertia, rtol=0.02, atol=1e-3 * np.abs(model.inertia).max())
+
+
+def test_flight_cycle_moments_vanish_on_the_periodic_flight_and_follow_the_flap_cycle_map():
+    """The in-flight identification's samples: zero mean moment on the trimmed periodic flight (its angular
+    velocity repeats), and for L5b held 0.1 mm longer on both wings the moment I·Δω/T that the shipped
+    flap-cycle map's B_held gives."""
+    import json
+
+    from aerobat_drake.control.flap_cycle_model import FlapCycleModel
+    from aerobat_drake.control.identification import FlightCycleMoments
+    from aerobat_drake.diagram import build_diagram
+    from aerobat_drake.flap_cycle import FlapCycleMap, PeriodicFlight
+    from aerobat_drake.scenario import Scenario
+    from aerobat_drake.trim import TRIM_FILE
+
+    data = json.loads(TRIM_FILE.read_text())["free_flight"]
+    flight = PeriodicFlight(state=np.array(data["state"]), regulator_lengths=np.array(data["regulator_lengths"]),
+                            xi=np.array(data["wagner_states"]), mean_pitch=data["mean_pitch"],
+                            mean_velocity=np.array(data["mean_velocity"]), pitch_range=tuple(data["pitch_range"]),
+                            residuals=np.zeros(5), iterations=0)
+    sampler = FlightCycleMoments(FlapCycleMap(build_diagram(Scenario(control=False)), samples=20), flight)
+    inertia = sampler.inertia()
+    at_trim = sampler.cycle_moments(np.zeros(18))[0]
+    assert np.abs(at_trim).max() < 2e-3 * np.abs(inertia).max() / 0.1  # I·(2e-3 rad/s)/T: the orbit repeats
+    x = np.zeros(18)
+    x[[2, 5]] = 1e-4
+    moment = sampler.cycle_moments(x)[0] - at_trim
+    model = FlapCycleModel.load()
+    expected = inertia @ (model.B_held[2:5] @ x[:6]) / model.period
+    assert abs(moment[1]) > 1e-4
+    np.testing.assert_allclose(moment, expected, atol=0.1 * abs(expected[1]))
