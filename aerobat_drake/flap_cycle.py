@@ -315,3 +315,55 @@ def free_flight_trim(handles, lengths, speed: float, pitch: float, samples: int 
     A, B_step = linearize(cycle_map, flight, servo=True)
     _, B_held = linearize(cycle_map, flight, servo=False)
     return flight, (A, B_held, B_step)
+
+
+def stand_flight_trim(handles, mean_pitch: float, lengths0, lower, upper, samples: int = 40,
+                      preference_weight: float = 0.05, outer_iterations: int = 3
+                      ) -> tuple[PeriodicFlight, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The periodic flight on a pitch stand (the body turning about its pivot, in the scenario's stream) at
+    the cycle-mean pitch `mean_pitch` (rad), and the map's Jacobians there.
+
+    Unknowns: the pitch and pitch rate at the cycle's start and the three symmetric lengths (m, inside
+    [lower, upper]); conditions: the pitch and its rate repeat and the mean pitch is the target. Of the
+    lengths that meet them the search takes those nearest mid-stroke (SciPy's bounded least squares with a
+    pull of `preference_weight` per half-stroke), the Wagner states updated from the solution's cycle
+    between `outer_iterations` solves. Returns (flight, (A, B_held, B_step)) as `free_flight_trim`.
+
+    Raises:
+        RuntimeError: if the conditions are not met to 1e-3 of their typical sizes (naming them).
+    """
+    cycle_map = FlapCycleMap(handles, samples)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    mid, half = 0.5 * (lower + upper), 0.5 * (upper - lower)
+    xi = np.zeros(handles.aero.num_continuous_states())
+
+    def unpack(z):
+        x = np.zeros(8)
+        x[1], x[3] = z[0], z[1]
+        return x, mid + half * z[2:]
+
+    def conditions(z, xi):
+        x, lengths = unpack(z)
+        cycle = cycle_map.run(x, np.tile(lengths, 2), xi)
+        return np.array([(cycle.state[1] - z[0]) / 0.01, (cycle.state[3] - z[1]) / 0.1,
+                         (cycle.mean_roll_pitch[1] - mean_pitch) / 0.01]), cycle
+
+    z = np.concatenate([[mean_pitch, 0.0], np.clip((np.asarray(lengths0) - mid) / half, -0.97, 0.97)])
+    bounds = ([-math.pi / 2, -50.0, -0.97, -0.97, -0.97], [math.pi / 2, 50.0, 0.97, 0.97, 0.97])
+    for _ in range(outer_iterations):
+        solution = scipy.optimize.least_squares(
+            lambda z: np.concatenate([conditions(z, xi)[0], preference_weight * z[2:]]), z, bounds=bounds,
+            x_scale=[0.05, 0.5, 0.2, 0.2, 0.2], diff_step=1e-4, max_nfev=150)
+        z = solution.x
+        r, cycle = conditions(z, xi)
+        xi = cycle.xi_periodic
+    if not np.max(np.abs(r)) <= 1e-2:
+        raise RuntimeError(f"stand_flight_trim: no periodic flight at mean pitch {mean_pitch} rad; scaled residuals "
+                           f"{r.tolist()} (pitch, pitch rate, mean pitch)")
+    x, lengths = unpack(z)
+    flight = PeriodicFlight(state=x, regulator_lengths=lengths, xi=xi, mean_pitch=float(cycle.mean_roll_pitch[1]),
+                            mean_velocity=cycle.mean_velocity_W, pitch_range=cycle.pitch_range,
+                            residuals=r, iterations=0)
+    A, B_step = linearize(cycle_map, flight, servo=True)
+    _, B_held = linearize(cycle_map, flight, servo=False)
+    return flight, (A, B_held, B_step)

@@ -13,6 +13,11 @@ Two trims of the scenario's robot (aerodynamics, masses, flapping frequency), bo
 
 The scenario's default initial condition is the free flight's state at a cycle's start (with its Wagner
 lag states), and its default pitch reference that flight's mean pitch.
+
+For a scenario on the pitch stand (`plant: {mount: pitch_gimbal}`, e.g. scenarios/pitch_gimbal.yaml) the
+second step is the stand's periodic flight at `trim.pitch` in the scenario's stream instead
+(aerobat_drake.flap_cycle.stand_flight_trim: the three lengths nearest mid-stroke that hold it), written
+under "stand_flight", with its own flap-cycle model.
 """
 
 import argparse
@@ -26,7 +31,8 @@ import numpy as np
 from aerobat_drake.cli import command
 from aerobat_drake.control.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
 from aerobat_drake.diagram import build_diagram
-from aerobat_drake.flap_cycle import free_flight_trim
+from aerobat_drake.config import ConfigError
+from aerobat_drake.flap_cycle import free_flight_trim, stand_flight_trim
 from aerobat_drake.io import write_json_atomically
 from aerobat_drake.scenario import load_scenario
 from aerobat_drake.trim import TRIM_FILE, trim
@@ -50,9 +56,18 @@ def main(argv=None) -> None:
 
     free = dataclasses.replace(scenario, control=False, initial=dataclasses.replace(
         scenario.initial, wagner_states=[]))
-    lengths = np.asarray(scenario.trim.free_flight_lengths, dtype=float)
-    flight, (A, B_held, B_step) = free_flight_trim(build_diagram(free), lengths, result.speed, result.pitch)
     lower, upper = scenario.regulators.stroke_limits()
+    stand = scenario.plant.mount == "pitch_gimbal"
+    if stand:
+        flight, (A, B_held, B_step) = stand_flight_trim(build_diagram(free), scenario.trim.pitch,
+                                                        result.regulator_lengths, lower[:3], upper[:3])
+    elif scenario.plant.mount == "free":
+        flight, (A, B_held, B_step) = free_flight_trim(build_diagram(free), scenario.trim.free_flight_lengths,
+                                                       result.speed, result.pitch)
+    else:
+        raise ConfigError(f"scenario.plant.mount = {scenario.plant.mount!r}: aerobat-trim trims a free robot or "
+                          "one on the pitch stand")
+    lengths = flight.regulator_lengths
     model = FlapCycleModel(A=A, B_held=B_held, B_step=B_step, state=flight.state, lengths=np.tile(lengths, 2),
                            mean_pitch=flight.mean_pitch, mean_velocity=flight.mean_velocity,
                            period=scenario.generator.period, lengths_min=lower, lengths_max=upper,
@@ -63,7 +78,7 @@ def main(argv=None) -> None:
     model.to_json(args.model_out)
     data = dataclasses.asdict(result)
     data["high_alpha_model"] = scenario.aero.high_alpha_model
-    data["free_flight"] = {
+    data["stand_flight" if stand else "free_flight"] = {
         "state": flight.state.tolist(), "state_names": ["roll", "pitch", "wx_B", "wy_B", "wz_B", "vx", "vy", "vz"],
         "regulator_lengths": flight.regulator_lengths.tolist(), "wagner_states": flight.xi.tolist(),
         "mean_pitch": flight.mean_pitch, "mean_velocity": flight.mean_velocity.tolist(),
@@ -72,7 +87,7 @@ def main(argv=None) -> None:
     }
     write_json_atomically(args.out, data)
     v = flight.mean_velocity
-    print(f"free flight: mean pitch {math.degrees(flight.mean_pitch):+.2f} deg, speed {math.hypot(v[0], v[1]):.3f} m/s, "
+    print(f"{'stand' if stand else 'free'} flight: lengths {[round(float(v) * 1e3, 3) for v in lengths]} mm, mean pitch {math.degrees(flight.mean_pitch):+.2f} deg, speed {math.hypot(v[0], v[1]):.3f} m/s, "
           f"climb {v[2]:+.3f} m/s, pitch swing [{math.degrees(flight.pitch_range[0]):.1f}, "
           f"{math.degrees(flight.pitch_range[1]):.1f}] deg; map eigenvalues |λ| "
           f"{[round(e, 3) for e in model.metadata['eigenvalue_magnitudes']]}")

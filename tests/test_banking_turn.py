@@ -150,3 +150,19 @@ def test_roll_stand_holds_everything_but_roll(roll_stand_run):
     np.testing.assert_allclose(body.roll_pitch_yaw[:, 1], handles.scenario.plant.gimbal_pitch, atol=1e-9)
     np.testing.assert_allclose(body.roll_pitch_yaw[:, 2], 0.0, atol=1e-9)
     assert np.ptp(body.roll_pitch_yaw[:, 0]) > np.radians(10)
+
+
+def test_pitch_stand_holds_ten_degrees_nose_up_and_tracks_five_degree_steps():
+    """On the pitch stand (scenarios/pitch_gimbal.yaml: the cycle MPC on the stand's flap-cycle map, in the
+    trim's stream) the mean pitch holds the paper's −10° within ±3° and follows steps to −5°, −10°, −15° and
+    back, each cycle-mean within 2.5° once settled; the flapping swings it by about ±2° per cycle."""
+    handles, logs, metrics = run(load_scenario(SCENARIOS / "pitch_gimbal.yaml"))
+    assert metrics["mpc"]["failures"] == 0
+    t = logs["plant_state"].sample_times()
+    pitch = np.degrees(body_history(handles, logs["plant_state"].data()).roll_pitch_yaw[:, 1])
+    assert np.all(np.abs(pitch) < 60.0)
+    hold = (t >= 0.3) & (t < 1.0)
+    assert abs(pitch[hold].mean() - (-10.0)) <= 3.0
+    for start, reference in ((1.5, -5.0), (2.5, -10.0), (3.5, -15.0), (4.5, -10.0)):
+        settled = (t >= start) & (t < start + 0.5)
+        assert abs(pitch[settled].mean() - reference) <= 2.5, (start, pitch[settled].mean())
