@@ -272,7 +272,8 @@ def linearize(cycle_map: FlapCycleMap, flight: PeriodicFlight, state_steps=None,
 
     B is the response to a change of the six regulator commands at the cycle's start: with `servo`, the
     regulators start at the trim's lengths and follow the command through their servo dynamics (what a
-    controller acting once per cycle gets); without, the lengths themselves are changed at the start.
+    controller acting once per cycle gets); without, the lengths themselves are changed at the start. A
+    length near a stroke end is stepped by less (90 % of the room left).
     """
     steps = np.array(state_steps if state_steps is not None else [1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-3, 1e-3, 1e-3])
     lengths = np.tile(flight.regulator_lengths, 2)
@@ -283,17 +284,19 @@ def linearize(cycle_map: FlapCycleMap, flight: PeriodicFlight, state_steps=None,
         plus = cycle_map.run(flight.state + dx, lengths, flight.xi).state
         minus = cycle_map.run(flight.state - dx, lengths, flight.xi).state
         A[:, j] = (plus - minus) / (2 * steps[j])
+    lower, upper = cycle_map.scenario.regulators.stroke_limits()
     B = np.zeros((8, 6))
     for j in range(6):
+        step = min(length_step, 0.9 * min(lengths[j] - lower[j], upper[j] - lengths[j]))  # inside the stroke
         dl = np.zeros(6)
-        dl[j] = length_step
+        dl[j] = step
         if servo:
             plus = cycle_map.run(flight.state, lengths, flight.xi, commands=lengths + dl).state
             minus = cycle_map.run(flight.state, lengths, flight.xi, commands=lengths - dl).state
         else:
             plus = cycle_map.run(flight.state, lengths + dl, flight.xi).state
             minus = cycle_map.run(flight.state, lengths - dl, flight.xi).state
-        B[:, j] = (plus - minus) / (2 * length_step)
+        B[:, j] = (plus - minus) / (2 * step)
     return A, B
 
 
