@@ -14,8 +14,9 @@ Two trims of the scenario's robot (aerodynamics, masses, flapping frequency), bo
 The scenario's default initial condition is the free flight's state at a cycle's start (with its Wagner
 lag states), and its default pitch reference that flight's mean pitch.
 
-For a scenario on the pitch stand (`plant: {mount: pitch_gimbal}`, e.g. scenarios/pitch_gimbal.yaml) the
-second step is the stand's periodic flight at `trim.pitch` in the scenario's stream instead
+For a scenario on the pitch or the two-axis stand (`plant: {mount: pitch_gimbal}` or `two_axis_gimbal`,
+scenarios/pitch_gimbal.yaml, scenarios/two_axis_gimbal.yaml) the second step is the stand's periodic
+flight at `trim.pitch` in the scenario's stream instead
 (aerobat_drake.flap_cycle.stand_flight_trim: the three lengths nearest mid-stroke that hold it), written
 under "stand_flight", with its own flap-cycle model.
 """
@@ -57,7 +58,7 @@ def main(argv=None) -> None:
     free = dataclasses.replace(scenario, control=False, initial=dataclasses.replace(
         scenario.initial, wagner_states=[]))
     lower, upper = scenario.regulators.stroke_limits()
-    stand = scenario.plant.mount == "pitch_gimbal"
+    stand = scenario.plant.mount in ("pitch_gimbal", "two_axis_gimbal")
     if stand:
         flight, (A, B_held, B_step) = stand_flight_trim(build_diagram(free), scenario.trim.pitch,
                                                         result.regulator_lengths, lower[:3], upper[:3])
@@ -66,7 +67,7 @@ def main(argv=None) -> None:
                                                        result.speed, result.pitch)
     else:
         raise ConfigError(f"scenario.plant.mount = {scenario.plant.mount!r}: aerobat-trim trims a free robot or "
-                          "one on the pitch stand")
+                          "one on the pitch or two-axis stand")
     lengths = flight.regulator_lengths
     model = FlapCycleModel(A=A, B_held=B_held, B_step=B_step, state=flight.state, lengths=np.tile(lengths, 2),
                            mean_pitch=flight.mean_pitch, mean_velocity=flight.mean_velocity,

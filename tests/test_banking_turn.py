@@ -166,3 +166,15 @@ def test_pitch_stand_holds_ten_degrees_nose_up_and_tracks_five_degree_steps():
     for start, reference in ((1.5, -5.0), (2.5, -10.0), (3.5, -15.0), (4.5, -10.0)):
         settled = (t >= start) & (t < start + 0.5)
         assert abs(pitch[settled].mean() - reference) <= 2.5, (start, pitch[settled].mean())
+
+
+def test_two_axis_stand_tracks_the_bank_and_holds_the_pitch():
+    """On the two-axis stand (scenarios/two_axis_gimbal.yaml: roll and pitch free at the centre of mass, the
+    cycle MPC on the stand's own map) the paper's roll reference is tracked within the paper's accuracy
+    while the pitch stays within ±3° of −10°, with no departure."""
+    handles, logs, metrics = run(load_scenario(SCENARIOS / "two_axis_gimbal.yaml"))
+    assert metrics["roll_rms_error_deg"] <= 3 and metrics["roll_max_abs_error_deg"] <= 8
+    assert abs(metrics["pitch_mean_deg"] - (-10.0)) <= 3
+    angles = np.degrees(body_history(handles, logs["plant_state"].data()).roll_pitch_yaw[:, :2])
+    assert np.all(np.abs(angles) < 60.0)
+    assert metrics["mpc"]["failures"] == 0
