@@ -217,6 +217,10 @@ def periodic_flight(cycle_map: FlapCycleMap, x0, lengths0, xi0, mean_pitch: floa
     from the solution's own cycle between solves (`outer_iterations` at most, until the residuals are within
     `tolerance` of their typical sizes).
 
+    An analysis tool, not on any run's path: each solve takes hundreds of wing beats (tens of minutes
+    here). With the defaults, level flight at the paper's −10° mean pitch drives L5a to its minimum and
+    stops there with residuals left (README, "Does it fly?").
+
     Raises:
         RuntimeError: if the residuals stay above the tolerance (naming them).
     """

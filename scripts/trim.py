@@ -23,7 +23,6 @@ under "stand_flight", with its own flap-cycle model.
 
 import argparse
 import dataclasses
-import json
 import math
 from pathlib import Path
 
