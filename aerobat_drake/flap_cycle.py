@@ -22,10 +22,11 @@ The Wagner lag states are not part of x: each cycle starts from the *periodic* l
 system's own state-space form sampled along the cycle, aero.periodic_lag_response), so that iterating a
 fixed-point search converges the flow together with the body's motion.
 
-`periodic_flight` finds the full model's trimmed flight, the fixed point whose cycle-mean pitch and climb
-rate are prescribed, by Newton's method on finite differences of the map; the free regulator length (there
-are three regulators, the trim fixes two conditions beyond periodicity) is kept where the cycle-averaged
-trim (trim.py) put it. `linearize` returns the map's Jacobians there.
+The periodic flights: `periodic_orbit` (Newton's method, the regulators held at given lengths),
+`free_flight_trim` (that orbit for the free robot, and the map's Jacobians there: what aerobat-trim writes
+for the cycle MPC), `stand_flight_trim` (on a stand, the lengths nearest mid-stroke that hold a mean pitch)
+and `periodic_flight` (least squares over the state and all three lengths for a prescribed mean pitch and
+climb rate; an analysis tool). `linearize` returns the map's Jacobians at a periodic flight.
 """
 
 from __future__ import annotations
