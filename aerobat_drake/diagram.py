@@ -53,8 +53,6 @@ class AerobatDiagram:
     loggers: dict[str, VectorLogSink]
     visualizers: ReplayVisualizers | None
     scenario: Scenario
-    measurement_filters: dict[str, CycleMeanFilter] = dataclasses.field(default_factory=dict)
-    """The controller's cycle-mean filters ("body_state", "air_velocity"), if it has them."""
 
 
 def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> AerobatDiagram:
@@ -100,7 +98,6 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
         loggers["aero_force_B"] = LogVectorOutput(aero.get_total_force_output_port(), builder, scenario.log_period)
         loggers["aero_moment_B"] = LogVectorOutput(aero.get_total_moment_output_port(), builder, scenario.log_period)
     controller = None
-    filters = {}
     if scenario.control:
         if scenario.plant.mount == "welded":
             raise ConfigError("scenario.control needs a body that can rotate (scenario.plant.mount is 'welded')")
@@ -118,12 +115,13 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
             builder.ConnectInput(wind_input, sensor.get_wind_velocity_input_port())
         body_state, air_velocity = sensor.GetOutputPort("body_state"), sensor.GetOutputPort("air_velocity_B")
         if scenario.controller_type == "collocation" and scenario.controller.cycle_mean_measurement:
+            means = []
             for name, port, angles in (("body_state", body_state, (0, 1, 2)), ("air_velocity", air_velocity, ())):
                 mean = builder.AddSystem(CycleMeanFilter(port.size(), scenario.generator.period,
                                                          scenario.controller.period, angles, f"{name}_cycle_mean"))
                 builder.Connect(port, mean.get_input_port())
-                filters[name] = mean
-            body_state, air_velocity = filters["body_state"].get_output_port(), filters["air_velocity"].get_output_port()
+                means.append(mean.get_output_port())
+            body_state, air_velocity = means
         builder.Connect(body_state, controller.body_state_input)
         if scenario.controller_type == "collocation":
             builder.Connect(sensor.GetOutputPort("crank_angle"), controller.crank_angle_input)
@@ -149,8 +147,7 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
     builder.ExportOutput(regulators.get_state_output_port(), "regulator_state")
     diagram = builder.Build()
     diagram.set_name("aerobat")
-    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, controller, loggers, visualizers, scenario,
-                         filters)
+    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, controller, loggers, visualizers, scenario)
 
 
 def set_initial_state(handles: AerobatDiagram, root_context) -> None:

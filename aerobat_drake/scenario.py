@@ -15,7 +15,7 @@ import numpy as np
 from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import SimulatorConfig
 
-from aerobat_drake.config import check_choice, check_length, check_positive, check_range, load_typed
+from aerobat_drake.config import ConfigError, check_choice, check_length, check_positive, check_range, load_typed
 from aerobat_drake.aero import AeroConfig
 from aerobat_drake.control import ControllerConfig
 from aerobat_drake.control.cycle_mpc import CycleMPCConfig
@@ -62,8 +62,8 @@ class InitialCondition:
         for name in ("position", "roll_pitch_yaw", "velocity", "angular_velocity"):
             check_length(f"{path}.{name}", getattr(self, name), 3)
         check_length(f"{path}.regulator_lengths", self.regulator_lengths, 6)
-        if self.wagner_states:
-            check_length(f"{path}.wagner_states", self.wagner_states, len(self.wagner_states))
+        if not all(math.isfinite(v) for v in self.wagner_states):
+            raise ConfigError(f"{path}.wagner_states is invalid: every lag state must be a finite number")
         for k, angle in enumerate(self.roll_pitch_yaw):
             check_range(f"{path}.roll_pitch_yaw[{k}]", angle, -math.pi, math.pi)
 
@@ -101,7 +101,7 @@ class Scenario:
     flap_cycle_model: str = ""
     """The cycle MPC's model (JSON, scripts/trim.py); empty: the one shipped in aerobat_drake/models."""
     controller: ControllerConfig = dataclasses.field(default_factory=ControllerConfig)
-    reference: ReferenceConfig = dataclasses.field(default_factory=lambda: reference_at_trim())
+    reference: ReferenceConfig = dataclasses.field(default_factory=reference_at_trim)
     """Default: the paper's roll steps at the free flight's own mean pitch (README, "Does it fly?": the
     paper's −10° is beyond the free robot's pitch authority)."""
     visualization: VisualizationConfig = dataclasses.field(default_factory=VisualizationConfig)
