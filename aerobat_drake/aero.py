@@ -89,6 +89,8 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce_, MultibodyPla
 from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, ValueProducer
 
+from aerobat_drake.aero_kernels import (LIFT_LAW_CODES, rk4_linear_step, strip_airflow_and_wagner_equations,
+                                        strip_loads)
 from aerobat_drake.config import ConfigError, check_choice, check_length, check_positive, check_range, validate
 from aerobat_drake.kinematics import (NOMINAL_REGULATOR_LENGTHS, REFERENCE_CRANK_ANGLE, ArmwingGeometry,
                                       armwing_rates, sweep_crank_cycle)
@@ -100,6 +102,8 @@ _DEG = math.pi / 180.0
 
 HIGH_ALPHA_MODELS = ("normal_velocity", "linear", "limited", "flat_plate", "fitted")
 """Choices of `AeroConfig.high_alpha_model`; see the module docstring."""
+LAG_INTEGRATIONS = ("plant_step", "continuous")
+"""Choices of `AeroConfig.lag_integration`."""
 
 _AppliedForce = ExternallyAppliedSpatialForce_[float]
 
@@ -136,6 +140,15 @@ class AeroConfig:
     """(k0, k1, k2, k3_deg) of the fitted lift C_L = k0 + k1 sin(k2·α_deg + k3_deg), 0 ≤ α ≤ 90°."""
     drag_fit: list[float] = dataclasses.field(default_factory=lambda: [1.92, 1.55, 2.04, -9.82])
     """(d0, d1, d2, d3_deg) of the drag fit C_D = d0 − d1 cos(d2·α_deg + d3_deg); all zero: no drag."""
+    lag_integration: str = "plant_step"
+    """How `add_indicial_aero` integrates the Wagner lag states ξ. "plant_step" (default): ξ is discrete
+    state, advanced with each step of the (discrete) plant by one classical fourth-order Runge–Kutta step
+    (the paper's integrator at its 1e-4 s step) at that step's airflow; the plant's state, and so the
+    airflow, is constant over a step, so the lag equations are linear with constant coefficients there
+    and the step costs four matrix–vector products, with no continuous integrator in the loop.
+    "continuous": ξ is continuous state, integrated by the simulator's integrator (RK3 in the scenarios),
+    driven by the airflow after the plant's step. A standalone `IndicialAero` (no plant) is continuous
+    unless it is given a time step."""
 
     def validate(self, path: str) -> None:
         check_positive(f"{path}.air_density", self.air_density)
@@ -155,6 +168,7 @@ class AeroConfig:
         check_positive(f"{path}.cl_max", self.cl_max)
         check_length(f"{path}.lift_fit", self.lift_fit, 4)
         check_length(f"{path}.drag_fit", self.drag_fit, 4)
+        check_choice(f"{path}.lag_integration", self.lag_integration, LAG_INTEGRATIONS)
         if not self.drag_fit[0] >= abs(self.drag_fit[1]):
             raise ConfigError(f"{path}.drag_fit = {self.drag_fit!r} is invalid: needs d0 >= |d1| so that "
                               "C_D >= 0 at every angle")
@@ -320,13 +334,21 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class IndicialAero(LeafSystem):
-    """Σ_Aero (module docstring): strips with two Wagner lag states each (continuous state ξ, 2N) and an
-    algebraic lifting line; forces returned as one ExternallyAppliedSpatialForce per strip-carrying body.
+    """Σ_Aero (module docstring): strips with two Wagner lag states each (ξ, 2N) and an algebraic lifting
+    line; forces returned as one ExternallyAppliedSpatialForce per strip-carrying body.
+
+    ξ is continuous state (`time_step` None), or discrete state advanced every `time_step` seconds by one
+    classical RK4 step at the airflow of the step's start (`AeroConfig.lag_integration`); `lag_state`,
+    `set_lag_state` and `lag_derivatives` work in either case.
 
     Input ports:
         body_poses: list of RigidTransform X_WL indexed by body index (MultibodyPlant's port).
         body_spatial_velocities: list of SpatialVelocity V_WL (in W) indexed likewise.
         wind_velocity_W: (3,) air velocity in W, m/s; optional (unconnected: still air).
+    With a `plant` (what `add_indicial_aero` builds), the two lists are replaced by
+        plant_state: the plant's [q; v] (its state output port),
+    and Σ_Aero evaluates the poses and velocities of the strips' bodies alone, in a scratch context of
+    that plant (C++ kinematics), instead of reading every body's pose and velocity into Python.
     Output ports:
         spatial_forces: list of ExternallyAppliedSpatialForce (for get_applied_spatial_force_input_port).
         strip_lift (N, N; along e_L), strip_drag (N, N), strip_circulation (N, m²/s),
@@ -346,7 +368,8 @@ class IndicialAero(LeafSystem):
     """
 
     def __init__(self, strips: StripGeometry, config: AeroConfig | None = None,
-                 mass_model: MassModel | None = None, name: str = "indicial_aero"):
+                 mass_model: MassModel | None = None, name: str = "indicial_aero", time_step: float | None = None,
+                 plant: MultibodyPlant | None = None):
         super().__init__()
         self.config = config if config is not None else AeroConfig()
         validate(self.config, "aero")
@@ -369,39 +392,60 @@ class IndicialAero(LeafSystem):
         self._phi0 = 1.0 - float(np.sum(amplitudes))
         self._rate = 2.0 * np.array(cfg.wagner_rates)[:, None] / strips.chord[None, :]
         self._wagner_gain = self._rate * self._amp  # (2, N): 2 b_k A_k / c, row k of ξ = [x1; x2]
-        # −(2 b_k A_k / c_i) repeated over the two column blocks: M[k, i, j, l] = −(2 b_k A_k / c_i)·K[i, l]
-        self._wagner_coupling = -self._wagner_gain[:, :, None, None] * np.ones((1, 1, 2, 1))  # (2, N, 2, 1)
         half_span_L = 0.5 * strips.width[:, None] * strips.e_s_L
         self._vortex_ends_L = np.concatenate([np.stack([strips.p_LQ - half_span_L, strips.p_LQ + half_span_L], axis=2),
                                               np.ones((n, 1, 2))], axis=1)  # (N, 4, 2): the ends Q ∓ ½Δy·e_s, homogeneous
         self._force_axes_L = np.stack([strips.e_c_L, strips.e_n_L], axis=2)  # (N, 3, 2): [e_c e_n]
-        self._flow_matrix = self._make_flow_matrix()
         self._lift_factor = self._rho * strips.width
         drag_factor = 0.5 * self._rho * strips.chord * strips.width
-        self._drag_terms = drag_factor * cfg.drag_fit[0], drag_factor * cfg.drag_fit[1]  # ½ρcΔy·d0, ½ρcΔy·d1
+        # Per strip ½ρcΔy·d0, ½ρcΔy·d1, d2, d3 (rad) of C_D = d0 − d1 cos(d2|α_w| + d3)
+        self._drag_parameters = np.column_stack([drag_factor * cfg.drag_fit[0], drag_factor * cfg.drag_fit[1],
+                                                 np.full(n, cfg.drag_fit[2]), np.full(n, cfg.drag_fit[3] * _DEG)])
         self._gamma_matrix, self._downwash_matrix = self._lifting_line_matrices()
-        self._stacked = np.vstack([self._gamma_matrix, self._downwash_matrix])
-        self._fit_l = (cfg.lift_fit[0], cfg.lift_fit[1], cfg.lift_fit[2], cfg.lift_fit[3] * _DEG)
-        self._drag_angle = (cfg.drag_fit[2], cfg.drag_fit[3] * _DEG)  # C_D's cosine of d2·|α| + d3, rad
+        self._lift_law = LIFT_LAW_CODES[cfg.high_alpha_model]
+        self._lift_law_parameters = np.array([cfg.cl_max, *cfg.lift_fit[:3], cfg.lift_fit[3] * _DEG])
+        self._slot = np.ascontiguousarray(strips.slot, dtype=np.int64)
+        self._strip_frames = tuple(np.ascontiguousarray(a, dtype=float) for a in (strips.p_LQ, strips.e_c_L, strips.e_n_L))
+        self._still_air = np.zeros(3)
         self._applied_forces = []  # output buffers: body and point set once, F_Bq_W written at each calc
         for b in strips.body_indices:
             force = _AppliedForce()
             force.body_index, force.p_BoBq_B = BodyIndex(b), np.zeros(3)
             self._applied_forces.append(force)
 
-        self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
-        self._velocities = self.DeclareAbstractInputPort("body_spatial_velocities",
-                                                         AbstractValue.Make([SpatialVelocity()]))
+        self._plant = plant
+        if plant is None:
+            self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+            self._velocities = self.DeclareAbstractInputPort("body_spatial_velocities",
+                                                             AbstractValue.Make([SpatialVelocity()]))
+            kinematics_inputs = (self._poses, self._velocities)
+        else:
+            # A scratch context: overwritten with the input state before every use, so it holds nothing
+            # between calls and serves every context of this system.
+            self._scratch = plant.CreateDefaultContext()
+            self._scratch_state = None
+            self._strip_bodies = [plant.get_body(BodyIndex(b)) for b in strips.body_indices]
+            self._plant_state = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
+            kinematics_inputs = (self._plant_state,)
         self._wind = self.DeclareVectorInputPort("wind_velocity_W", 3)
-        self.DeclareContinuousState(2 * n)
+        self.time_step = time_step
+        """The period of the discrete lag states' RK4 steps, s; None: ξ is continuous state."""
+        if time_step is None:
+            self.DeclareContinuousState(2 * n)
+            lag_ticket = self.xc_ticket()
+        else:
+            check_positive("IndicialAero time_step", time_step)
+            self.DeclareDiscreteState(2 * n)
+            self.DeclarePeriodicDiscreteUpdateEvent(time_step, 0.0, self._advance_lag_states)
+            lag_ticket = self.xd_ticket()
 
         def cache(description, calc, prerequisites):
             return self.DeclareCacheEntry(description, ValueProducer(
                 allocate=Value[object](SimpleNamespace()).Clone, calc=calc), prerequisites)
 
         self._airflow = cache("strip airflow", self._calc_airflow,
-                              {self.input_port_ticket(p.get_index()) for p in (self._poses, self._velocities, self._wind)})
-        self._loads = cache("strip loads", self._calc_loads, {self._airflow.ticket(), self.xc_ticket()})
+                              {self.input_port_ticket(p.get_index()) for p in kinematics_inputs + (self._wind,)})
+        self._loads = cache("strip loads", self._calc_loads, {self._airflow.ticket(), lag_ticket})
         self._totals = cache("total force and moment", self._calc_totals, {self._loads.ticket()})
         airflow, loads = {self._airflow.ticket()}, {self._loads.ticket()}
 
@@ -428,10 +472,16 @@ class IndicialAero(LeafSystem):
 
     # ----- ports
     def get_body_poses_input_port(self):
+        """(Without a plant.)"""
         return self._poses
 
     def get_body_spatial_velocities_input_port(self):
+        """(Without a plant.)"""
         return self._velocities
+
+    def get_plant_state_input_port(self):
+        """(With a plant.)"""
+        return self._plant_state
 
     def get_wind_velocity_input_port(self):
         return self._wind
@@ -464,18 +514,6 @@ class IndicialAero(LeafSystem):
         return np.sign(np.sum(axis * e_s, axis=1))
 
     # ----- model
-    def _make_flow_matrix(self) -> np.ndarray:
-        """Constant (2N, 6K) map from the bodies' [ω_WL, v_WLo − v_wind], expressed in L, to (u_c; u_n).
-
-        u = (v_o + ω × p_LQ)·e = ω·(p_LQ × e) + v_o·e, with e = e_c or e_n.
-        """
-        n, strips = self._n, self.strips
-        matrix = np.zeros((2 * n, 6 * self._k))
-        for row, axis in ((0, strips.e_c_L), (n, strips.e_n_L)):
-            columns = 6 * strips.slot[:, None] + np.arange(6)[None, :]
-            matrix[row + np.arange(n)[:, None], columns] = np.hstack([np.cross(strips.p_LQ, axis), axis])
-        return matrix
-
     def _lifting_line_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """Constant maps r ↦ Γ and r ↦ w, r_i = U_i (φ0 α̂_i + x1_i + x2_i) (module docstring)."""
         strips, n = self.strips, self._n
@@ -489,91 +527,121 @@ class IndicialAero(LeafSystem):
         solve = np.linalg.pinv(system)
         return sines @ solve, downwash @ solve
 
-    def _quasi_steady_lift(self, alpha: np.ndarray, alpha_w: np.ndarray) -> np.ndarray:
-        """c_qs of the high-α model: of α itself for "normal_velocity", else of α_w ∈ [−π/2, π/2]."""
-        model, a0 = self.config.high_alpha_model, self._a0
-        if model == "normal_velocity":
-            return a0 * np.sin(alpha)
-        if model == "linear":
-            return a0 * alpha_w
-        if model == "limited":
-            return np.clip(a0 * alpha_w, -self.config.cl_max, self.config.cl_max)
-        if model == "flat_plate":
-            return self.config.cl_max * np.sin(2.0 * alpha_w)
-        k0, k1, k2, k3 = self._fit_l
-        return np.sign(alpha_w) * (k0 + k1 * np.sin(k2 * np.abs(alpha_w) + k3))
-
-    def _calc_airflow(self, context, value) -> None:
-        out = value.get_mutable_value()
-        out.poses = poses = self._poses.Eval(context)  # kept for the total moment (all bodies' poses)
+    def _strip_body_kinematics(self, context, out) -> tuple[np.ndarray, np.ndarray]:
+        """X (K, 3, 4) [R_WL | p_WL] and V (K, 6) [ω_WL; v_WLo] in W of the strips' bodies; keeps in `out`
+        what `_centre_of_mass_and_base_rotation` needs later."""
+        if self._plant is not None:
+            plant, scratch = self._plant, self._scratch
+            out.plant_state = state = self._plant_state.Eval(context)
+            self._set_scratch_state(state)
+            return (np.array([plant.EvalBodyPoseInWorld(scratch, b).GetAsMatrix34() for b in self._strip_bodies]),
+                    np.array([plant.EvalBodySpatialVelocityInWorld(scratch, b).get_coeffs()
+                              for b in self._strip_bodies]))
+        out.poses = poses = self._poses.Eval(context)
         velocities = self._velocities.Eval(context)
         try:
-            X = np.array([poses[i].GetAsMatrix34() for i in self.strips.body_indices])  # (K, 3, 4)
-            V = np.array([velocities[i].get_coeffs() for i in self.strips.body_indices])  # (K, 6)
+            return (np.array([poses[i].GetAsMatrix34() for i in self.strips.body_indices]),
+                    np.array([velocities[i].get_coeffs() for i in self.strips.body_indices]))
         except IndexError:
             raise RuntimeError(f"{self.get_name()}: the body_poses / body_spatial_velocities lists have "
                                f"{len(poses)} / {len(velocities)} entries; the strips need bodies "
                                f"{self.strips.body_indices}") from None
-        if self._wind.HasValue(context):
-            V[:, 3:] -= self._wind.Eval(context)
-        u = self._flow_matrix @ (V.reshape(self._k, 2, 3) @ X[:, :, :3]).ravel()  # [ω, v − v_wind] in L
-        if not math.isfinite(u.sum() + X.sum()):
-            self._raise_non_finite(context, X, V)
-        n = self._n
-        u_c, u_n = u[:n], u[n:]
-        speed = np.hypot(u_c, u_n)
-        alpha = np.arctan2(-u_n, u_c)
-        alpha_w = alpha - math.pi * np.rint(alpha / math.pi)
-        alpha_hat = self._quasi_steady_lift(alpha, alpha_w) / self._a0
-        (drag_0, drag_1), (d2, d3) = self._drag_terms, self._drag_angle
-        out.X, out.u_c, out.u_n, out.speed, out.alpha, out.alpha_hat = X, u_c, u_n, speed, alpha, alpha_hat
-        out.drag_factor = (drag_0 - drag_1 * np.cos(d2 * np.abs(alpha_w) + d3)) * speed  # ½ρcΔy·C_D·U
-        out.drag = out.drag_factor * speed
-        # The lifting line: [Γ; w] = (its matrices · diag(U)) (φ0 α̂ + x1 + x2).
-        out.phi0_alpha_hat = self._phi0 * alpha_hat
-        out.lifting_line = self._stacked * speed
-        # The Wagner equations at this airflow, ξ̇ = M ξ + c: with K = downwash matrix · diag(U),
-        # ẋ_k = (2b_k/c)·(A_k (U α̂ − φ0 K α̂ − K (x1 + x2)) − U x_k).
-        K = out.lifting_line[n:]
-        M = (self._wagner_coupling * K[None, :, None, :]).reshape(2 * n, 2 * n)
-        M.reshape(-1)[::2 * n + 1] -= (self._rate * speed).ravel()  # the diagonal: −(2 b_k / c_i)·U_i
-        out.wagner_matrix = M
-        out.wagner_offset = (self._wagner_gain * (speed * alpha_hat - K @ out.phi0_alpha_hat)).ravel()
 
-    def _raise_non_finite(self, context, X, V) -> None:
-        """Names the first strip whose body pose or velocity (less the wind) is not finite."""
+    def _set_scratch_state(self, state: np.ndarray) -> None:
+        """Puts the plant's [q; v] into the scratch context, unless it holds it already (then its cached
+        kinematics stay valid: the total moment at a logged step reuses those of the step's forces)."""
+        if not np.array_equal(state, self._scratch_state):
+            self._plant.SetPositionsAndVelocities(self._scratch, state)
+            self._scratch_state = state
+
+    def _centre_of_mass_and_base_rotation(self, air) -> tuple[np.ndarray, np.ndarray]:
+        """p_Wcm (3,) of the mass model and R_WB (3, 3) of its base body at the airflow `air`'s inputs.
+        (With a plant, `add_indicial_aero`'s mass model is the plant's own: all its bodies.)"""
+        m = self.mass_model
+        if self._plant is None:
+            poses = air.poses
+            return (np.hstack([poses[i].GetAsMatrix34() for i in m.body_indices]) @ self._com_weights,
+                    poses[m.base_body_index].rotation().matrix())
+        plant, scratch = self._plant, self._scratch
+        self._set_scratch_state(air.plant_state)
+        return (plant.CalcCenterOfMassPositionInWorld(scratch),
+                plant.EvalBodyPoseInWorld(scratch, plant.get_body(BodyIndex(m.base_body_index))).rotation().matrix())
+
+    def _calc_airflow(self, context, value) -> None:
+        out = value.get_mutable_value()
+        X, V = self._strip_body_kinematics(context, out)
+        wind = self._wind.Eval(context) if self._wind.HasValue(context) else self._still_air
+        p_LQ, e_c, e_n = self._strip_frames
+        (out.u_c, out.u_n, out.speed, out.alpha, out.alpha_hat, out.drag_factor, finite,
+         out.wagner_matrix, out.wagner_offset) = strip_airflow_and_wagner_equations(
+            X, V, wind, self._slot, p_LQ, e_c, e_n, self._lift_law, self._a0, self._lift_law_parameters,
+            self._drag_parameters, self._phi0, self._downwash_matrix, self._wagner_gain, self._rate)
+        if not finite:
+            self._raise_non_finite(context, X, V, wind)
+        out.X = X
+        out.drag = out.drag_factor * out.speed
+
+    def _raise_non_finite(self, context, X, V, wind) -> None:
+        """Names the first strip whose body pose or velocity is not finite, or the wind."""
+        if not np.all(np.isfinite(wind)):
+            raise RuntimeError(f"{self.get_name()}: the wind {wind} is not finite at t = {context.get_time()} s")
         bad_body = ~(np.isfinite(X).all(axis=(1, 2)) & np.isfinite(V).all(axis=1))
         name = self.strips.names[int(np.flatnonzero(bad_body[self.strips.slot])[0])]
-        raise RuntimeError(f"{self.get_name()}: strip {name} has a non-finite body pose, body velocity or wind "
+        raise RuntimeError(f"{self.get_name()}: strip {name} has a non-finite body pose or body velocity "
                            f"at t = {context.get_time()} s")
 
     def _calc_loads(self, context, value) -> None:
-        """Γ and the downwash w (lifting line), the strip lifts ρUΓΔy, and the strip forces f = a_c e_c + a_n e_n,
-        a_c = −ρΔyΓ u_n − ½ρcΔy C_D U u_c, a_n = ρΔyΓ u_c − ½ρcΔy C_D U u_n, summed into one wrench per body
-        about its origin: [τ; f]_L = (flow matrix)ᵀ [a_c; a_n] (the strips' velocity map transposed), then
-        rotated to W."""
+        """Γ and the downwash w (lifting line), the strip lifts ρUΓΔy, the strip forces
+        f = a_c e_c + a_n e_n and their sum into one wrench per body about its origin, in W
+        (aero_kernels.strip_loads)."""
         out = value.get_mutable_value()
         air = self._airflow.Eval(context)
-        x = context.get_continuous_state_vector().CopyToVector()
-        n = self._n
+        x = self.lag_state(context)
         if not math.isfinite(x.sum()):
-            x = x.reshape(2, n)
+            x = x.reshape(2, self._n)
             bad = int(np.flatnonzero(~np.isfinite(x).all(axis=0))[0])
             raise RuntimeError(f"{self.get_name()}: the Wagner lag state of strip {self.strips.names[bad]} is "
                                f"not finite ({x[:, bad]}) at t = {context.get_time()} s")
-        gw = air.lifting_line @ (air.phi0_alpha_hat + x[:n] + x[n:])
-        out.gamma, out.downwash = gw[:n], gw[n:]
-        lift = self._lift_factor * out.gamma  # ρΔyΓ
-        out.lift = lift * air.speed
-        components = np.concatenate((-lift * air.u_n - air.drag_factor * air.u_c,
-                                     lift * air.u_c - air.drag_factor * air.u_n))
-        wrench_L = (components @ self._flow_matrix).reshape(self._k, 2, 3)
-        out.wrench_W = wrench_L @ np.swapaxes(air.X[:, :, :3], 1, 2)  # rows: τ_W, f_W about each body origin
-        out.chordwise, out.normal = components[:n], components[n:]
+        p_LQ, e_c, e_n = self._strip_frames
+        out.gamma, out.downwash, out.lift, out.chordwise, out.normal, out.wrench_W = strip_loads(
+            self._gamma_matrix, self._downwash_matrix, self._phi0, air.alpha_hat, x, air.speed, air.u_c, air.u_n,
+            air.drag_factor, self._lift_factor, air.X, self._slot, p_LQ, e_c, e_n)
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
+        if self.time_step is None:  # (the simulator asks every system, continuous state or not)
+            derivatives.SetFromVector(self.lag_derivatives(context))
+
+    def _advance_lag_states(self, context, discrete_state) -> None:
+        """ξ ← ξ + h (I + hM/2 + (hM)²/6 + (hM)³/24)(Mξ + c): classical RK4 over one step of ξ̇ = Mξ + c,
+        exact to round-off for M and c constant over the step (the airflow at the step's start)."""
         air = self._airflow.Eval(context)
-        derivatives.SetFromVector(air.wagner_matrix @ context.get_continuous_state().CopyToVector() + air.wagner_offset)
+        discrete_state.set_value(0, rk4_linear_step(air.wagner_matrix, air.wagner_offset,
+                                                    context.get_discrete_state(0).value(), self.time_step))
+
+    def num_lag_states(self) -> int:
+        """2N: x1 and x2 of each strip."""
+        return 2 * self._n
+
+    def lag_state(self, context) -> np.ndarray:
+        """ξ = [x1; x2] (2N,), a copy; continuous or discrete state (`time_step`)."""
+        if self.time_step is None:
+            return context.get_continuous_state_vector().CopyToVector()
+        return np.array(context.get_discrete_state(0).value())
+
+    def set_lag_state(self, context, xi) -> None:
+        """Sets ξ (2N) in this system's `context`."""
+        xi = np.asarray(xi, dtype=float)
+        if xi.shape != (2 * self._n,):
+            raise ValueError(f"{self.get_name()}: the lag state needs {2 * self._n} entries, got shape {xi.shape}")
+        if self.time_step is None:
+            context.SetContinuousState(xi)
+        else:
+            context.SetDiscreteState(0, xi)
+
+    def lag_derivatives(self, context) -> np.ndarray:
+        """ξ̇ = M ξ + c at `context` (2N,), 1/s."""
+        air = self._airflow.Eval(context)
+        return air.wagner_matrix @ self.lag_state(context) + air.wagner_offset
 
     def _calc_spatial_forces(self, context, output) -> None:
         for force, wrench in zip(self._applied_forces, self._loads.Eval(context).wrench_W.reshape(self._k, 6)):
@@ -584,10 +652,8 @@ class IndicialAero(LeafSystem):
         """Total force and moment about the mass model's CoM, both in the base body's frame."""
         out = value.get_mutable_value()
         air = self._airflow.Eval(context)
-        wrench_W, X_bodies, poses = self._loads.Eval(context).wrench_W, air.X, air.poses
-        m = self.mass_model
-        p_Wcm = np.hstack([poses[i].GetAsMatrix34() for i in m.body_indices]) @ self._com_weights
-        R_WB = poses[m.base_body_index].rotation().matrix()
+        wrench_W, X_bodies = self._loads.Eval(context).wrench_W, air.X
+        p_Wcm, R_WB = self._centre_of_mass_and_base_rotation(air)
         torque_W, force_W = wrench_W[:, 0], wrench_W[:, 1]
         moment_W = np.sum(torque_W + _cross(X_bodies[:, :, 3] - p_Wcm, force_W), axis=0)
         out.force_B, out.moment_B = R_WB.T @ np.sum(force_W, axis=0), R_WB.T @ moment_W
@@ -650,7 +716,8 @@ def add_indicial_aero(builder: DiagramBuilder, plant: MultibodyPlant, config: Ae
                       strips: StripGeometry | None = None, connect_forces: bool = True,
                       geometry: ArmwingGeometry = ArmwingGeometry(),
                       planform: WingPlanform | None = None) -> IndicialAero:
-    """Adds `IndicialAero` for a finalized plant and connects it the way Drake's Wing::AddToBuilder does.
+    """Adds `IndicialAero` for a finalized plant and connects it: the plant's state in (Σ_Aero evaluates the
+    strips' bodies' kinematics itself), the spatial forces out to the plant.
 
     Args:
         strips: default: the robot's strips (those of `planform`, default the model's default planform) on
@@ -659,7 +726,8 @@ def add_indicial_aero(builder: DiagramBuilder, plant: MultibodyPlant, config: Ae
         connect_forces: also connect `spatial_forces` to the plant's applied-spatial-force input (False if
             other force sources must be multiplexed in first).
     The total moment is about the centre of mass of all the plant's bodies, in the body "body" (or in the
-    strips' first body if the plant has no "body").
+    strips' first body if the plant has no "body"). With `config.lag_integration` "plant_step" and a
+    discrete plant, the lag states step with the plant (`IndicialAero`'s `time_step`).
     """
     if not plant.is_finalized():
         raise RuntimeError("add_indicial_aero needs a finalized MultibodyPlant")
@@ -669,9 +737,10 @@ def add_indicial_aero(builder: DiagramBuilder, plant: MultibodyPlant, config: Ae
         strips = robot_strip_geometry(planform if planform is not None else WingPlanform(),
                                       {n: int(plant.GetBodyByName(n).index()) for n in names}, geometry)
     base = "body" if plant.HasBodyNamed("body") else plant.get_body(BodyIndex(strips.body_indices[0])).name()
-    aero = builder.AddSystem(IndicialAero(strips, config, MassModel.from_plant(plant, base)))
-    builder.Connect(plant.get_body_poses_output_port(), aero.get_body_poses_input_port())
-    builder.Connect(plant.get_body_spatial_velocities_output_port(), aero.get_body_spatial_velocities_input_port())
+    time_step = plant.time_step() if config.lag_integration == "plant_step" and plant.time_step() > 0 else None
+    aero = builder.AddSystem(IndicialAero(strips, config, MassModel.from_plant(plant, base), time_step=time_step,
+                                          plant=plant))
+    builder.Connect(plant.get_state_output_port(), aero.get_plant_state_input_port())
     if connect_forces:
         builder.Connect(aero.get_spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
     return aero

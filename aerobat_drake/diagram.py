@@ -71,7 +71,9 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
     generator = builder.AddSystem(Generator(scenario.generator))
     # The commands are held between the controller's updates (or fixed, without control): the regulators
     # check them for clamping once per controller period instead of after every plant step.
-    regulators = builder.AddSystem(RegulatorActuators(scenario.regulators, command_period=scenario.controller.period))
+    servo_step = scenario.plant.time_step if scenario.regulators.servo_integration == "plant_step" else None
+    regulators = builder.AddSystem(RegulatorActuators(scenario.regulators, command_period=scenario.controller.period,
+                                                      time_step=servo_step))
     mux = builder.AddNamedSystem("set_point_mux", Multiplexer([4, 12]))
     builder.Connect(generator.get_crank_desired_state_output_port(), mux.get_input_port(0))
     builder.Connect(regulators.get_state_output_port(), mux.get_input_port(1))
@@ -165,10 +167,10 @@ def set_initial_state(handles: AerobatDiagram, root_context) -> None:
         handles.diagram.GetInputPort("wind_velocity_W").FixValue(root_context, np.asarray(scenario.wind, dtype=float))
         if initial.wagner_states:
             aero_context = handles.aero.GetMyMutableContextFromRoot(root_context)
-            if len(initial.wagner_states) != aero_context.num_continuous_states():
+            if len(initial.wagner_states) != handles.aero.num_lag_states():
                 raise ConfigError(f"scenario.initial.wagner_states has {len(initial.wagner_states)} entries; "
-                                  f"Σ_Aero has {aero_context.num_continuous_states()} lag states")
-            aero_context.SetContinuousState(np.asarray(initial.wagner_states, dtype=float))
+                                  f"Σ_Aero has {handles.aero.num_lag_states()} lag states")
+            handles.aero.set_lag_state(aero_context, initial.wagner_states)
     if handles.controller is None:
         handles.diagram.GetInputPort("regulator_commands").FixValue(
             root_context, np.asarray(scenario.regulator_commands, dtype=float))

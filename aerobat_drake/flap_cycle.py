@@ -109,7 +109,7 @@ class FlapCycleMap:
         R_WB = RollPitchYaw(x[0], x[1], 0.0).ToRotationMatrix()
         aerobat.set_body_state(self._plant_context, RigidTransform(R_WB, np.zeros(3)),
                                SpatialVelocity(R_WB @ np.asarray(x[2:5]), np.asarray(x[5:8])))
-        self._aero_context.SetContinuousState(np.asarray(xi, dtype=float))
+        self.handles.aero.set_lag_state(self._aero_context, xi)
 
     def run(self, x, lengths, xi, commands=None, rates=None, wind=None) -> CycleResult:
         """One cycle from state x (8) with the regulators at `lengths` (6, m) moving at `rates` (6, m/s;
@@ -313,7 +313,7 @@ def free_flight_trim(handles, lengths, speed: float, pitch: float, samples: int 
     cycle_map = FlapCycleMap(handles, samples)
     x0 = np.zeros(8)
     x0[1], x0[5] = pitch, speed
-    xi0 = np.zeros(handles.aero.num_continuous_states())
+    xi0 = np.zeros(handles.aero.num_lag_states())
     xi0 = cycle_map.run(x0, np.tile(lengths, 2), xi0).xi_periodic
     x, cycle = periodic_orbit(cycle_map, lengths, x0, xi0)
     flight = PeriodicFlight(state=x, regulator_lengths=np.asarray(lengths, dtype=float), xi=cycle.xi_periodic,
@@ -343,7 +343,7 @@ def stand_flight_trim(handles, mean_pitch: float, lengths0, lower, upper, sample
     cycle_map = FlapCycleMap(handles, samples)
     lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     mid, half = 0.5 * (lower + upper), 0.5 * (upper - lower)
-    xi = np.zeros(handles.aero.num_continuous_states())
+    xi = np.zeros(handles.aero.num_lag_states())
 
     def unpack(z):
         x = np.zeros(8)

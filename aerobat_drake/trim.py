@@ -93,7 +93,7 @@ def cycle_average(config: AeroConfig, motion: PrescribedFlapping, speed: float, 
     forces, moments, alphas = [], [], []
     for t, xi_k in zip(motion.sample_times, xi):
         set_inputs(t)
-        context.SetContinuousState(xi_k)
+        aero.set_lag_state(context, xi_k)
         forces.append(R_WB @ aero.get_total_force_output_port().Eval(context))
         moments.append(aero.get_total_moment_output_port().Eval(context))
         alphas.append(aero.get_strip_output_port("strip_angle_of_attack").Eval(context))

@@ -23,9 +23,8 @@ def test_a_non_finite_state_stops_the_run_naming_the_system_and_time(monkeypatch
     def poisoned(handles, root_context):
         original(handles, root_context)
         regulators_context = handles.regulators.GetMyMutableContextFromRoot(root_context)
-        x = regulators_context.get_continuous_state_vector().CopyToVector()
-        x[6] = np.nan
-        regulators_context.SetContinuousState(x)
+        x = handles.regulators.servo_state(regulators_context)
+        handles.regulators.set_state(regulators_context, x[:6], np.concatenate([[np.nan], x[7:]]))
 
     monkeypatch.setattr(diagram_module, "set_initial_state", poisoned)
     handles = build_diagram(Scenario(duration=0.05, plant=PlantConfig(mount="welded"), aerodynamics=False, control=False))

@@ -182,7 +182,7 @@ class FullModelMoments:
         X_WB = RigidTransform(self.R_WB, np.zeros(3))
         V_WB = SpatialVelocity(R @ x[12:15], R @ (self.air_velocity_nominal + x[15:18]))
         n = len(self.phases)
-        nx = aero.num_continuous_states()
+        nx = aero.num_lag_states()
         A, forcing = np.zeros((n, nx, nx)), np.zeros((n, nx))
 
         def set_sample(k):
@@ -201,7 +201,7 @@ class FullModelMoments:
         moments = np.zeros((n, 3))
         for k in range(n):
             set_sample(k)
-            ac.SetContinuousState(xi[k])
+            aero.set_lag_state(ac, xi[k])
             moments[k] = aero.get_total_moment_output_port().Eval(ac)
         return moments
 

@@ -1,0 +1,186 @@
+"""Σ_Aero's per-step strip arithmetic, compiled with Numba: the airflow at the strips, the Wagner equations'
+matrices, one RK4 step of the lag states, and the strip loads summed into body wrenches.
+
+`IndicialAero` (aero.py) calls these once per plant step; the formulas are those of aero.py's module
+docstring. On the robot's 16 strips each is a few hundred floating-point operations, so written as NumPy
+expressions they cost far more in per-call overhead (tens of small temporaries) than in arithmetic; as
+compiled loops they take a few microseconds. Arrays are float64 and C-contiguous; N strips on K bodies.
+The first call in a process compiles them (a few seconds; Numba caches the machine code beside this file
+when it can write there).
+"""
+
+import math
+
+import numba
+import numpy as np
+
+LIFT_LAW_CODES = {"normal_velocity": 0, "linear": 1, "limited": 2, "flat_plate": 3, "fitted": 4}
+"""`AeroConfig.high_alpha_model` → the integer `strip_airflow` takes."""
+
+
+@numba.njit(cache=True)
+def strip_airflow(X, V, wind, slot, p_LQ, e_c, e_n, law, lift_slope, law_parameters, drag_parameters):
+    """The airflow at each strip's quarter-chord point Q.
+
+    Args:
+        X: (K, 3, 4) [R_WL | p_WL] of the strip-carrying bodies.
+        V: (K, 6) their spatial velocities [ω_WL; v_WLo] in W, rad/s and m/s.
+        wind: (3,) wind velocity in W, m/s.
+        slot, p_LQ, e_c, e_n: the strips' bodies (N,) and geometry in their body frames L (N, 3).
+        law: LIFT_LAW_CODES of the high-α model; lift_slope a0, 1/rad.
+        law_parameters: (5,) cl_max, then the fitted law's k0, k1, k2, k3 (k3 in rad).
+        drag_parameters: (N, 4) per strip ½ρcΔy·d0, ½ρcΔy·d1, d2, d3 (rad) of C_D = d0 − d1 cos(d2|α_w| + d3).
+
+    Returns:
+        u_c, u_n (N,) the air-relative velocity's chordwise and normal components, m/s; U (N,) m/s;
+        α (N,) in (−π, π] and α̂ = c_qs/a0 (N,), rad; drag_factor ½ρcΔy·C_D·U (N,), kg/s; and whether
+        every input was finite.
+    """
+    n = slot.shape[0]
+    u_c, u_n = np.empty(n), np.empty(n)
+    speed, alpha, alpha_hat, drag_factor = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    finite = True
+    for j in range(X.shape[0]):
+        for r in range(3):
+            finite = finite and math.isfinite(X[j, r, 0] + X[j, r, 1] + X[j, r, 2] + X[j, r, 3])
+        for r in range(6):
+            finite = finite and math.isfinite(V[j, r])
+    finite = finite and math.isfinite(wind[0] + wind[1] + wind[2])
+    cl_max = law_parameters[0]
+    for i in range(n):
+        k = slot[i]
+        # ω and v − v_wind expressed in L (Rᵀ·), then v_Q = v + ω × p_LQ, all in L.
+        w = np.zeros(3)
+        v = np.zeros(3)
+        for a in range(3):
+            for b in range(3):
+                w[a] += X[k, b, a] * V[k, b]
+                v[a] += X[k, b, a] * (V[k, 3 + b] - wind[b])
+        p = p_LQ[i]
+        vq0 = v[0] + w[1] * p[2] - w[2] * p[1]
+        vq1 = v[1] + w[2] * p[0] - w[0] * p[2]
+        vq2 = v[2] + w[0] * p[1] - w[1] * p[0]
+        uc = vq0 * e_c[i, 0] + vq1 * e_c[i, 1] + vq2 * e_c[i, 2]
+        un = vq0 * e_n[i, 0] + vq1 * e_n[i, 1] + vq2 * e_n[i, 2]
+        u_c[i], u_n[i] = uc, un
+        U = math.hypot(uc, un)
+        a_i = math.atan2(-un, uc)
+        a_w = a_i - math.pi * np.rint(a_i / math.pi)
+        if law == 0:
+            c_qs = lift_slope * math.sin(a_i)
+        elif law == 1:
+            c_qs = lift_slope * a_w
+        elif law == 2:
+            c_qs = min(max(lift_slope * a_w, -cl_max), cl_max)
+        elif law == 3:
+            c_qs = cl_max * math.sin(2.0 * a_w)
+        else:
+            c_qs = math.copysign(1.0, a_w) * (law_parameters[1] + law_parameters[2]
+                                              * math.sin(law_parameters[3] * abs(a_w) + law_parameters[4]))
+            if a_w == 0.0:
+                c_qs = 0.0  # np.sign(0) = 0, as the law's odd extension
+        speed[i], alpha[i], alpha_hat[i] = U, a_i, c_qs / lift_slope
+        d = drag_parameters[i]
+        drag_factor[i] = (d[0] - d[1] * math.cos(d[2] * abs(a_w) + d[3])) * U
+    return u_c, u_n, speed, alpha, alpha_hat, drag_factor, finite
+
+
+@numba.njit(cache=True)
+def wagner_equations(speed, alpha_hat, phi0, downwash_matrix, wagner_gain, wagner_rate):
+    """ξ̇ = M ξ + c at this airflow, ξ = [x1; x2]: with K = downwash matrix · diag(U),
+    ẋ_k = (2b_k/c)·(A_k (U α̂ − φ0 K α̂ − K (x1 + x2)) − U x_k).
+
+    Args:
+        speed, alpha_hat: (N,) U (m/s) and α̂ (rad).
+        phi0: φ0 = 1 − A1 − A2.
+        downwash_matrix: (N, N) the lifting line's map r ↦ w.
+        wagner_gain: (2, N) 2 b_k A_k / c_i, 1/m; wagner_rate: (2, N) 2 b_k / c_i, 1/m.
+    Returns M (2N, 2N), 1/s, and c (2N,), rad/s.
+    """
+    n = speed.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    c = np.empty(2 * n)
+    for i in range(n):
+        k_alpha = 0.0
+        for l in range(n):
+            k_il = downwash_matrix[i, l] * speed[l]
+            k_alpha += k_il * phi0 * alpha_hat[l]
+            for k in range(2):
+                g = -wagner_gain[k, i] * k_il
+                M[k * n + i, l] += g
+                M[k * n + i, n + l] += g
+        for k in range(2):
+            M[k * n + i, k * n + i] -= wagner_rate[k, i] * speed[i]
+            c[k * n + i] = wagner_gain[k, i] * (speed[i] * alpha_hat[i] - k_alpha)
+    return M, c
+
+
+@numba.njit(cache=True)
+def strip_airflow_and_wagner_equations(X, V, wind, slot, p_LQ, e_c, e_n, law, lift_slope, law_parameters,
+                                       drag_parameters, phi0, downwash_matrix, wagner_gain, wagner_rate):
+    """`strip_airflow` and then `wagner_equations` at that airflow, in one call: the airflow's seven results
+    followed by M and c."""
+    u_c, u_n, speed, alpha, alpha_hat, drag_factor, finite = strip_airflow(
+        X, V, wind, slot, p_LQ, e_c, e_n, law, lift_slope, law_parameters, drag_parameters)
+    M, c = wagner_equations(speed, alpha_hat, phi0, downwash_matrix, wagner_gain, wagner_rate)
+    return u_c, u_n, speed, alpha, alpha_hat, drag_factor, finite, M, c
+
+
+@numba.njit(cache=True)
+def rk4_linear_step(M, c, x, h):
+    """x + h (I + hM/2 + (hM)²/6 + (hM)³/24)(M x + c): one classical RK4 step of ẋ = M x + c with M and c
+    constant over the step (h in s)."""
+    m = x.shape[0]
+    term = M @ x + c
+    increment = term.copy()
+    for order in (2.0, 3.0, 4.0):
+        term = (h / order) * (M @ term)
+        increment += term
+    out = np.empty(m)
+    for a in range(m):
+        out[a] = x[a] + h * increment[a]
+    return out
+
+
+@numba.njit(cache=True)
+def strip_loads(gamma_matrix, downwash_matrix, phi0, alpha_hat, xi, speed, u_c, u_n, drag_factor, lift_factor,
+                X, slot, p_LQ, e_c, e_n):
+    """The lifting line's Γ and downwash, the strip lifts and forces, and one wrench per body.
+
+    Args:
+        gamma_matrix, downwash_matrix: (N, N) the lifting line's maps r ↦ Γ, r ↦ w, r_i = U_i (φ0 α̂_i + x1_i + x2_i).
+        xi: (2N,) the lag states [x1; x2]; lift_factor (N,) ρΔy, kg/m²; the airflow as `strip_airflow` returns it.
+        X, slot, p_LQ, e_c, e_n: the bodies' poses and the strips' geometry, as in `strip_airflow`.
+
+    Returns:
+        Γ (N,) m²/s; w (N,) m/s; lift ρUΓΔy (N,) N; a_c, a_n (N,) the force components along e_c and e_n, N
+        (a_c = −ρΔyΓ u_n − ½ρcΔy C_D U u_c, a_n = ρΔyΓ u_c − ½ρcΔy C_D U u_n); and wrench_W (K, 2, 3):
+        per body the torque about its origin and the force, both in W (N·m, N).
+    """
+    n = speed.shape[0]
+    r = np.empty(n)
+    for l in range(n):
+        r[l] = speed[l] * (phi0 * alpha_hat[l] + xi[l] + xi[n + l])
+    gamma, downwash = gamma_matrix @ r, downwash_matrix @ r
+    lift, a_c, a_n = np.empty(n), np.empty(n), np.empty(n)
+    wrench_L = np.zeros((X.shape[0], 2, 3))
+    for i in range(n):
+        rho_gamma = lift_factor[i] * gamma[i]
+        lift[i] = rho_gamma * speed[i]
+        a_c[i] = -rho_gamma * u_n[i] - drag_factor[i] * u_c[i]
+        a_n[i] = rho_gamma * u_c[i] - drag_factor[i] * u_n[i]
+        f = a_c[i] * e_c[i] + a_n[i] * e_n[i]
+        p = p_LQ[i]
+        k = slot[i]
+        wrench_L[k, 0, 0] += p[1] * f[2] - p[2] * f[1]
+        wrench_L[k, 0, 1] += p[2] * f[0] - p[0] * f[2]
+        wrench_L[k, 0, 2] += p[0] * f[1] - p[1] * f[0]
+        for a in range(3):
+            wrench_L[k, 1, a] += f[a]
+    wrench_W = np.zeros_like(wrench_L)
+    for k in range(X.shape[0]):
+        for row in range(2):
+            for a in range(3):
+                wrench_W[k, row, a] = (X[k, a, 0] * wrench_L[k, row, 0] + X[k, a, 1] * wrench_L[k, row, 1]
+                                       + X[k, a, 2] * wrench_L[k, row, 2])
+    return gamma, downwash, lift, a_c, a_n, wrench_W
