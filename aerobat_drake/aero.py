@@ -89,7 +89,7 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce_, MultibodyPla
 from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, ValueProducer
 
-from aerobat_drake.aero_kernels import (LIFT_LAW_CODES, rk4_linear_step, strip_airflow_and_wagner_equations,
+from aerobat_drake.aero_kernels import (LIFT_LAW_CODES, rk4_step_and_loads, strip_airflow_and_wagner_equations,
                                         strip_loads)
 from aerobat_drake.config import ConfigError, check_choice, check_length, check_positive, check_range, validate
 from aerobat_drake.kinematics import (NOMINAL_REGULATOR_LENGTHS, REFERENCE_CRANK_ANGLE, ArmwingGeometry,
@@ -423,7 +423,7 @@ class IndicialAero(LeafSystem):
             # A scratch context: overwritten with the input state before every use, so it holds nothing
             # between calls and serves every context of this system.
             self._scratch = plant.CreateDefaultContext()
-            self._scratch_state = None
+            self._scratch_state = None  # the [q; v] array last put into the scratch context
             self._strip_bodies = [plant.get_body(BodyIndex(b)) for b in strips.body_indices]
             self._plant_state = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
             kinematics_inputs = (self._plant_state,)
@@ -436,7 +436,10 @@ class IndicialAero(LeafSystem):
         else:
             check_positive("IndicialAero time_step", time_step)
             self.DeclareDiscreteState(2 * n)
-            self.DeclarePeriodicDiscreteUpdateEvent(time_step, 0.0, self._advance_lag_states)
+            # The forces the plant applies over its next step, held as state (the output serves them from C++).
+            self._forces_state = self.DeclareAbstractState(AbstractValue.Make(self._applied_forces))
+            self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize_forces)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(time_step, 0.5 * time_step, self._step_lag_states)
             lag_ticket = self.xd_ticket()
 
         def cache(description, calc, prerequisites):
@@ -453,9 +456,13 @@ class IndicialAero(LeafSystem):
             return self.DeclareVectorOutputPort(
                 name, size, lambda c, o: o.SetFromVector(getattr(cache_entry.Eval(c), field)), prerequisites)
 
-        self._spatial_forces = self.DeclareAbstractOutputPort(
-            "spatial_forces", lambda: AbstractValue.Make([_AppliedForce()]),
-            self._calc_spatial_forces, prerequisites_of_calc=loads)
+        if time_step is None:
+            self._spatial_forces = self.DeclareAbstractOutputPort(
+                "spatial_forces", lambda: AbstractValue.Make([_AppliedForce()]),
+                lambda context, output: output.set_value(self._forces(self._loads.Eval(context).wrench_W)),
+                prerequisites_of_calc=loads)
+        else:
+            self._spatial_forces = self.DeclareStateOutputPort("spatial_forces", self._forces_state)
         self._strip_outputs = {
             "strip_lift": vector_output("strip_lift", n, self._loads, "lift", loads),
             "strip_drag": vector_output("strip_drag", n, self._airflow, "drag", airflow),
@@ -533,7 +540,8 @@ class IndicialAero(LeafSystem):
         if self._plant is not None:
             plant, scratch = self._plant, self._scratch
             out.plant_state = state = self._plant_state.Eval(context)
-            self._set_scratch_state(state)
+            plant.SetPositionsAndVelocities(scratch, state)
+            self._scratch_state = state
             return (np.array([plant.EvalBodyPoseInWorld(scratch, b).GetAsMatrix34() for b in self._strip_bodies]),
                     np.array([plant.EvalBodySpatialVelocityInWorld(scratch, b).get_coeffs()
                               for b in self._strip_bodies]))
@@ -547,13 +555,6 @@ class IndicialAero(LeafSystem):
                                f"{len(poses)} / {len(velocities)} entries; the strips need bodies "
                                f"{self.strips.body_indices}") from None
 
-    def _set_scratch_state(self, state: np.ndarray) -> None:
-        """Puts the plant's [q; v] into the scratch context, unless it holds it already (then its cached
-        kinematics stay valid: the total moment at a logged step reuses those of the step's forces)."""
-        if not np.array_equal(state, self._scratch_state):
-            self._plant.SetPositionsAndVelocities(self._scratch, state)
-            self._scratch_state = state
-
     def _centre_of_mass_and_base_rotation(self, air) -> tuple[np.ndarray, np.ndarray]:
         """p_Wcm (3,) of the mass model and R_WB (3, 3) of its base body at the airflow `air`'s inputs.
         (With a plant, `add_indicial_aero`'s mass model is the plant's own: all its bodies.)"""
@@ -563,7 +564,9 @@ class IndicialAero(LeafSystem):
             return (np.hstack([poses[i].GetAsMatrix34() for i in m.body_indices]) @ self._com_weights,
                     poses[m.base_body_index].rotation().matrix())
         plant, scratch = self._plant, self._scratch
-        self._set_scratch_state(air.plant_state)
+        if air.plant_state is not self._scratch_state:  # (else the scratch's kinematics are those of `air`)
+            plant.SetPositionsAndVelocities(scratch, air.plant_state)
+            self._scratch_state = air.plant_state
         return (plant.CalcCenterOfMassPositionInWorld(scratch),
                 plant.EvalBodyPoseInWorld(scratch, plant.get_body(BodyIndex(m.base_body_index))).rotation().matrix())
 
@@ -596,27 +599,44 @@ class IndicialAero(LeafSystem):
         (aero_kernels.strip_loads)."""
         out = value.get_mutable_value()
         air = self._airflow.Eval(context)
-        x = self.lag_state(context)
-        if not math.isfinite(x.sum()):
-            x = x.reshape(2, self._n)
-            bad = int(np.flatnonzero(~np.isfinite(x).all(axis=0))[0])
-            raise RuntimeError(f"{self.get_name()}: the Wagner lag state of strip {self.strips.names[bad]} is "
-                               f"not finite ({x[:, bad]}) at t = {context.get_time()} s")
+        xi = (context.get_discrete_state(0).value() if self.time_step is not None  # (a read-only view)
+              else context.get_continuous_state_vector().CopyToVector())
         p_LQ, e_c, e_n = self._strip_frames
-        out.gamma, out.downwash, out.lift, out.chordwise, out.normal, out.wrench_W = strip_loads(
-            self._gamma_matrix, self._downwash_matrix, self._phi0, air.alpha_hat, x, air.speed, air.u_c, air.u_n,
+        out.gamma, out.downwash, out.lift, out.chordwise, out.normal, out.wrench_W, finite = strip_loads(
+            self._gamma_matrix, self._downwash_matrix, self._phi0, air.alpha_hat, xi, air.speed, air.u_c, air.u_n,
             air.drag_factor, self._lift_factor, air.X, self._slot, p_LQ, e_c, e_n)
+        if not finite:
+            self._raise_non_finite_lag_state(context, xi)
+
+    def _raise_non_finite_lag_state(self, context, xi) -> None:
+        x = np.reshape(xi, (2, self._n))
+        bad = int(np.flatnonzero(~np.isfinite(x).all(axis=0))[0])
+        raise RuntimeError(f"{self.get_name()}: the Wagner lag state of strip {self.strips.names[bad]} is "
+                           f"not finite ({x[:, bad]}) at t = {context.get_time()} s")
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
         if self.time_step is None:  # (the simulator asks every system, continuous state or not)
             derivatives.SetFromVector(self.lag_derivatives(context))
 
-    def _advance_lag_states(self, context, discrete_state) -> None:
-        """ξ ← ξ + h (I + hM/2 + (hM)²/6 + (hM)³/24)(Mξ + c): classical RK4 over one step of ξ̇ = Mξ + c,
-        exact to round-off for M and c constant over the step (the airflow at the step's start)."""
+    def _initialize_forces(self, context, state) -> None:
+        """The forces of the initial state, for the plant's first step."""
+        state.get_mutable_abstract_state(self._forces_state).set_value(self._forces(self._loads.Eval(context).wrench_W))
+
+    def _step_lag_states(self, context, state) -> None:
+        """Half a step after each of the plant's steps (so at the airflow of the plant's new state): ξ ← ξ + h
+        (I + hM/2 + (hM)²/6 + (hM)³/24)(Mξ + c), classical RK4 over one step of ξ̇ = Mξ + c, exact to round-off
+        for M and c constant over the step; then the forces at the new ξ, which the plant applies over its
+        next step. (The same coupling as continuous lag states integrated after each plant step.)"""
         air = self._airflow.Eval(context)
-        discrete_state.set_value(0, rk4_linear_step(air.wagner_matrix, air.wagner_offset,
-                                                    context.get_discrete_state(0).value(), self.time_step))
+        p_LQ, e_c, e_n = self._strip_frames
+        xi, *_, wrench_W, finite = rk4_step_and_loads(
+            air.wagner_matrix, air.wagner_offset, context.get_discrete_state(0).value(), self.time_step,
+            self._gamma_matrix, self._downwash_matrix, self._phi0, air.alpha_hat, air.speed, air.u_c, air.u_n,
+            air.drag_factor, self._lift_factor, air.X, self._slot, p_LQ, e_c, e_n)
+        if not finite:
+            self._raise_non_finite_lag_state(context, xi)
+        state.get_mutable_discrete_state().set_value(0, xi)
+        state.get_mutable_abstract_state(self._forces_state).set_value(self._forces(wrench_W))
 
     def num_lag_states(self) -> int:
         """2N: x1 and x2 of each strip."""
@@ -643,10 +663,22 @@ class IndicialAero(LeafSystem):
         air = self._airflow.Eval(context)
         return air.wagner_matrix @ self.lag_state(context) + air.wagner_offset
 
-    def _calc_spatial_forces(self, context, output) -> None:
-        for force, wrench in zip(self._applied_forces, self._loads.Eval(context).wrench_W.reshape(self._k, 6)):
+    def spatial_forces_at(self, context) -> list:
+        """The ExternallyAppliedSpatialForce list at `context`'s inputs and lag state (new objects). With a
+        time step the `spatial_forces` output holds these from the step after the state was set (it is state:
+        the forces the plant applies over its step); without, the output is this."""
+        forces = []
+        for b, wrench in zip(self.strips.body_indices, self._loads.Eval(context).wrench_W.reshape(self._k, 6)):
+            force = _AppliedForce()
+            force.body_index, force.p_BoBq_B, force.F_Bq_W = BodyIndex(b), np.zeros(3), SpatialForce(wrench)
+            forces.append(force)
+        return forces
+
+    def _forces(self, wrench_W: np.ndarray) -> list:
+        """The ExternallyAppliedSpatialForce list of the body wrenches (K, 2, 3) (the buffers, rewritten)."""
+        for force, wrench in zip(self._applied_forces, wrench_W.reshape(self._k, 6)):
             force.F_Bq_W = SpatialForce(wrench)
-        output.set_value(self._applied_forces)  # copies the forces into the output
+        return self._applied_forces
 
     def _calc_totals(self, context, value) -> None:
         """Total force and moment about the mass model's CoM, both in the base body's frame."""

@@ -154,10 +154,13 @@ def strip_loads(gamma_matrix, downwash_matrix, phi0, alpha_hat, xi, speed, u_c, 
 
     Returns:
         Γ (N,) m²/s; w (N,) m/s; lift ρUΓΔy (N,) N; a_c, a_n (N,) the force components along e_c and e_n, N
-        (a_c = −ρΔyΓ u_n − ½ρcΔy C_D U u_c, a_n = ρΔyΓ u_c − ½ρcΔy C_D U u_n); and wrench_W (K, 2, 3):
-        per body the torque about its origin and the force, both in W (N·m, N).
+        (a_c = −ρΔyΓ u_n − ½ρcΔy C_D U u_c, a_n = ρΔyΓ u_c − ½ρcΔy C_D U u_n); wrench_W (K, 2, 3):
+        per body the torque about its origin and the force, both in W (N·m, N); and whether ξ was finite.
     """
     n = speed.shape[0]
+    finite = True
+    for a in range(2 * n):
+        finite = finite and math.isfinite(xi[a])
     r = np.empty(n)
     for l in range(n):
         r[l] = speed[l] * (phi0 * alpha_hat[l] + xi[l] + xi[n + l])
@@ -183,4 +186,14 @@ def strip_loads(gamma_matrix, downwash_matrix, phi0, alpha_hat, xi, speed, u_c, 
             for a in range(3):
                 wrench_W[k, row, a] = (X[k, a, 0] * wrench_L[k, row, 0] + X[k, a, 1] * wrench_L[k, row, 1]
                                        + X[k, a, 2] * wrench_L[k, row, 2])
-    return gamma, downwash, lift, a_c, a_n, wrench_W
+    return gamma, downwash, lift, a_c, a_n, wrench_W, finite
+
+
+@numba.njit(cache=True)
+def rk4_step_and_loads(M, c, xi, h, gamma_matrix, downwash_matrix, phi0, alpha_hat, speed, u_c, u_n, drag_factor,
+                       lift_factor, X, slot, p_LQ, e_c, e_n):
+    """`rk4_linear_step` of the lag states over h (s), then `strip_loads` with the stepped states, in one call:
+    the stepped ξ followed by the loads' results."""
+    stepped = rk4_linear_step(M, c, xi, h)
+    return (stepped,) + strip_loads(gamma_matrix, downwash_matrix, phi0, alpha_hat, stepped, speed, u_c, u_n,
+                                    drag_factor, lift_factor, X, slot, p_LQ, e_c, e_n)

@@ -3,6 +3,7 @@
 import statistics
 import time
 import tracemalloc
+from pathlib import Path
 
 
 def wake_frame_cost(grid_points: int = 100, repeats: int = 5, frequency: float = 10.0,
@@ -74,13 +75,13 @@ def flapping_aerobat(with_aero: bool, free_floating: bool = True):
     return simulator, aerobat, aero
 
 
-def aero_derivative_cost(repeats: int = 3000) -> dict:
-    """Σ_Aero on the full plant (16 strips, 32 states): median wall time of one evaluation, µs.
+def aero_step_cost(repeats: int = 3000) -> dict:
+    """Σ_Aero on the full plant (16 strips, 32 lag states) as it steps with the plant: median wall time of
+    one evaluation, µs, in isolation (warm caches).
 
-    aero_derivative_us: derivatives after a change of ξ (strip kinematics cached, as within an
-    integration step); aero_derivative_fresh_inputs_us: after a change of the plant state (the plant's
-    body poses and velocities are recomputed and read, then the strip kinematics); aero_forces_us: the
-    spatial-force output after a change of ξ; *_setup_us: the cost of the state change alone.
+    aero_lag_step_us: the lag states' RK4 step (the discrete update) after a change of ξ, the airflow cached;
+    aero_forces_fresh_inputs_us: the spatial-force output after a change of the plant state (the strips'
+    bodies' kinematics, the airflow, the Wagner equations, the loads); *_setup_us: the state change alone.
     """
     import numpy as np
 
@@ -89,14 +90,14 @@ def aero_derivative_cost(repeats: int = 3000) -> dict:
     context = aero.GetMyMutableContextFromRoot(root)
     plant_context = aerobat.plant.GetMyMutableContextFromRoot(root)
     q = aerobat.plant.GetPositions(plant_context)
-    states = np.random.default_rng(0).normal(scale=0.01, size=(64, aero.num_continuous_states()))
-    derivatives = aero.AllocateTimeDerivatives()
+    states = np.random.default_rng(0).normal(scale=0.01, size=(64, aero.num_lag_states()))
+    update = aero.AllocateDiscreteVariables()
     forces_port = aero.get_spatial_forces_output_port()
     k = [0]
 
     def new_state():
         k[0] = (k[0] + 1) % len(states)
-        context.SetContinuousState(states[k[0]])
+        aero.set_lag_state(context, states[k[0]])
 
     def median_us(call) -> float:
         for _ in range(100):
@@ -110,25 +111,28 @@ def aero_derivative_cost(repeats: int = 3000) -> dict:
 
     return {
         "aero_strips": aero.strips.count,
-        "aero_derivative_us": median_us(lambda: (new_state(), aero.CalcTimeDerivatives(context, derivatives))),
-        "aero_derivative_setup_us": median_us(new_state),
-        "aero_derivative_fresh_inputs_us": median_us(
-            lambda: (aerobat.plant.SetPositions(plant_context, q), aero.CalcTimeDerivatives(context, derivatives))),
-        "aero_derivative_fresh_inputs_setup_us": median_us(lambda: aerobat.plant.SetPositions(plant_context, q)),
-        "aero_forces_us": median_us(lambda: (new_state(), forces_port.Eval(context))),
+        "aero_lag_step_us": median_us(lambda: (new_state(), aero.CalcForcedDiscreteVariableUpdate(context, update))),
+        "aero_lag_step_setup_us": median_us(new_state),
+        "aero_forces_fresh_inputs_us": median_us(
+            lambda: (aerobat.plant.SetPositions(plant_context, q), forces_port.Eval(context))),
+        "aero_forces_fresh_inputs_setup_us": median_us(lambda: aerobat.plant.SetPositions(plant_context, q)),
     }
 
 
+def flapping_wall_per_sim_s(with_aero: bool, duration: float) -> float:
+    """Wall seconds per simulated second of `flapping_aerobat` over `duration` s after 0.01 s of warm-up."""
+    simulator, _, _ = flapping_aerobat(with_aero)
+    simulator.AdvanceTo(0.01)
+    start = time.perf_counter()
+    simulator.AdvanceTo(0.01 + duration)
+    return (time.perf_counter() - start) / duration
+
+
 def aero_simulation_overhead(duration: float = 0.2) -> dict:
-    """Wall seconds per simulated second of the flapping full plant without and with Σ_Aero (fixed-step
-    RK3 at the plant's 1e-4 s step, after 0.01 s of warm-up), and the difference."""
-    result = {}
-    for label, with_aero in (("without_aero", False), ("with_aero", True)):
-        simulator, _, _ = flapping_aerobat(with_aero)
-        simulator.AdvanceTo(0.01)
-        start = time.perf_counter()
-        simulator.AdvanceTo(0.01 + duration)
-        result[f"flapping_wall_per_sim_s_{label}"] = (time.perf_counter() - start) / duration
+    """Wall seconds per simulated second of the flapping full plant without and with Σ_Aero (the plant's
+    1e-4 s step), and the difference."""
+    result = {f"flapping_wall_per_sim_s_{label}": flapping_wall_per_sim_s(with_aero, duration)
+              for label, with_aero in (("without_aero", False), ("with_aero", True))}
     result["aero_added_wall_per_sim_s"] = (result["flapping_wall_per_sim_s_with_aero"]
                                            - result["flapping_wall_per_sim_s_without_aero"])
     return result
@@ -267,15 +271,22 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
 # ----- The performance report of scripts/benchmark.py: plant, aerodynamics, controller, closed loop ------
 
 REPORT_KEYS = (
-    "plant.wall_per_sim_s", "aero.derivative_us", "aero.wall_per_sim_s",
+    "plant.wall_per_sim_s", "aero.lag_step_us", "aero.forces_fresh_inputs_us", "aero.wall_per_sim_s",
     *(f"controller.{solver}.solve_ms.{q}" for solver in ("snopt", "ipopt", "dircol_baseline")
       for q in ("p50", "p95", "p99", "max")),
-    "controller.speedup_vs_dircol", "closed_loop_1s.realtime_factor", "closed_loop_5s.realtime_factor",
-    "closed_loop_5s.peak_rss_mb")
-"""The figures every report holds (flattened, dotted keys; times in ms unless named), besides `machine`."""
+    "controller.speedup_vs_dircol",
+    *(f"{loop}.{key}" for loop in ("closed_loop_5s", "closed_loop_collocation_5s")
+      for key in ("realtime_factor", "plant_alone_wall_per_sim_s", "overhead_vs_plant", "solve_ms.p50",
+                  "solve_ms.p99", "solve_ms.max", "peak_rss_mb")),
+    "closed_loop_20s.peak_rss_mb", "closed_loop_20s.peak_rss_vs_5s")
+"""The figures every report of all SECTIONS holds (flattened, dotted keys; times in ms unless named),
+besides `machine` (and `plant_step`, which only `--sections plant_step` runs)."""
 
-SECTIONS = ("plant", "aero", "controller", "open_loop", "closed_loop")
+SECTIONS = ("plant", "aero", "controller", "open_loop", "closed_loop", "memory", "plant_step")
 """The parts of `benchmark_report`, in the order they run."""
+
+DEFAULT_SECTIONS = SECTIONS[:-1]
+"""What `benchmark_report` runs unless told: all but the plant-step study (three more 5 s flights)."""
 
 
 def machine_info() -> dict:
@@ -298,31 +309,38 @@ def machine_info() -> dict:
 
 
 def median_over(repeats: int, measure) -> dict:
-    """The median of each number in `measure()` (a flat dict) over `repeats` calls; other entries (text,
-    lists) as the first call returned them."""
+    """The median of each number in `measure()` (a dict, possibly nested) over `repeats` calls; other
+    entries (text, lists) as the first call returned them."""
     if not (isinstance(repeats, int) and repeats >= 1):
         raise ValueError(f"repeats = {repeats!r} is invalid: must be an integer >= 1")
-    samples = [measure() for _ in range(repeats)]
-    return {key: (statistics.median(sample[key] for sample in samples) if isinstance(value, (int, float))
-                  else value) for key, value in samples[0].items()}
+    return _medians([measure() for _ in range(repeats)])
 
 
-def plant_and_aero_costs(repeats: int = 3, duration: float = 0.2, derivative_repeats: int = 3000) -> dict:
+def _medians(samples: list[dict]) -> dict:
+    def median(key, value):
+        if isinstance(value, dict):
+            return _medians([sample[key] for sample in samples])
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return statistics.median(sample[key] for sample in samples)
+        return value
+
+    return {key: median(key, value) for key, value in samples[0].items()}
+
+
+def plant_and_aero_costs(repeats: int = 3, duration: float = 0.2, step_repeats: int = 3000) -> dict:
     """The flapping full plant without aerodynamics (wall s per simulated s, `aero_simulation_overhead`) and
-    Σ_Aero's cost: one derivative evaluation after a change of ξ, one after a change of the plant state
-    (fresh body poses and velocities), the spatial-force output (µs, the state change itself subtracted;
-    `aero_derivative_cost`), and the wall time it adds per simulated second."""
+    Σ_Aero's cost: its lag step and its spatial forces after a change of the plant state (µs, the state
+    change itself subtracted; `aero_step_cost`), and the wall time it adds per simulated second."""
     overhead = median_over(repeats, lambda: aero_simulation_overhead(duration))
 
-    def derivative():
-        cost = aero_derivative_cost(derivative_repeats)
-        return {"derivative_us": cost["aero_derivative_us"] - cost["aero_derivative_setup_us"],
-                "derivative_fresh_inputs_us": (cost["aero_derivative_fresh_inputs_us"]
-                                               - cost["aero_derivative_fresh_inputs_setup_us"]),
-                "forces_us": cost["aero_forces_us"] - cost["aero_derivative_setup_us"]}
+    def step():
+        cost = aero_step_cost(step_repeats)
+        return {"lag_step_us": cost["aero_lag_step_us"] - cost["aero_lag_step_setup_us"],
+                "forces_fresh_inputs_us": (cost["aero_forces_fresh_inputs_us"]
+                                           - cost["aero_forces_fresh_inputs_setup_us"])}
 
     return {"plant": {"wall_per_sim_s": overhead["flapping_wall_per_sim_s_without_aero"], "duration_s": duration},
-            "aero": {**median_over(repeats, derivative),
+            "aero": {**median_over(repeats, step),
                      "wall_per_sim_s": overhead["aero_added_wall_per_sim_s"],
                      "plant_with_aero_wall_per_sim_s": overhead["flapping_wall_per_sim_s_with_aero"]}}
 
@@ -359,42 +377,117 @@ def open_loop_cost(repeats: int = 3, duration: float = 0.2) -> dict:
     return {**median_over(repeats, run), "duration_s": duration}
 
 
-def closed_loop_run(duration: float) -> dict:
-    """The default scenario (the paper's banking turn, closed loop) for `duration` s through `build_diagram`
-    and `simulate`: wall s of the simulation, realtime factor (simulated s per wall s) and the peak resident
-    memory of this process (MB)."""
+CLOSED_LOOP_SCENARIOS = {"free_flight": None, "roll_stand": "roll_gimbal.yaml"}
+"""The closed loops the report times: the default scenario (the banking turn in free flight, the cycle MPC)
+and the roll test stand (scenarios/roll_gimbal.yaml: the paper's collocation controller at 200 Hz)."""
+
+SCENARIO_DIRECTORY = Path(__file__).resolve().parents[1] / "scenarios"
+"""The repository's scenarios (the benchmark runs from a checkout)."""
+
+
+def closed_loop_scenario(name: str, duration: float, plant_step: float | None = None):
+    """The Scenario of CLOSED_LOOP_SCENARIOS[`name`] flown for `duration` s, at `plant_step` (s; None: its own)."""
+    import dataclasses
+
+    from aerobat_drake.scenario import Scenario, load_scenario
+
+    if name not in CLOSED_LOOP_SCENARIOS:
+        raise ValueError(f"closed-loop scenario {name!r} is unknown: choose from {sorted(CLOSED_LOOP_SCENARIOS)}")
+    filename = CLOSED_LOOP_SCENARIOS[name]
+    scenario = Scenario() if filename is None else load_scenario(SCENARIO_DIRECTORY / filename)
+    scenario.duration = duration
+    if plant_step is not None:
+        scenario.plant = dataclasses.replace(scenario.plant, time_step=plant_step)
+    return scenario
+
+
+def closed_loop_run(duration: float, scenario: str = "free_flight", plant_step: float | None = None,
+                    metrics: bool = False) -> dict:
+    """One closed loop (`closed_loop_scenario`) through `build_diagram` and `simulate`, and the plant alone
+    (`flapping_aerobat` without aerodynamics, 0.3 s) just before and just after it in the same process.
+
+    Returns the simulation's wall s, realtime factor and wall s per simulated s; the plant alone's wall s
+    per simulated s (the mean of before and after) and `overhead_vs_plant`, the ratio of the two; the
+    controller's solves, failures and solve times in the loop (`solve_ms` p50, p99, max); the peak resident
+    memory of this process (MB); with `metrics`, the banking-turn metrics of the flight.
+    """
     import resource
 
+    import numpy as np
+
+    from aerobat_drake.analysis import banking_turn_metrics, solve_times
+    from aerobat_drake.control import STATISTICS
     from aerobat_drake.diagram import build_diagram, simulate
-    from aerobat_drake.scenario import Scenario
 
-    result = simulate(build_diagram(Scenario(duration=duration)))
-    return {"wall_s": result.wall_time, "realtime_factor": duration / result.wall_time,
-            "wall_per_sim_s": result.wall_time / duration,
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+    before = flapping_wall_per_sim_s(False, 0.3)
+    handles = build_diagram(closed_loop_scenario(scenario, duration, plant_step))
+    result = simulate(handles)
+    plant = 0.5 * (before + flapping_wall_per_sim_s(False, 0.3))
+    context = result.simulator.get_context()
+    statistics = handles.loggers["solve_statistics"].FindLog(context).data().T
+    solve_ms = 1e3 * solve_times(statistics)
+    report = {"wall_s": result.wall_time, "realtime_factor": duration / result.wall_time,
+              "wall_per_sim_s": result.wall_time / duration, "plant_alone_wall_per_sim_s": plant,
+              "overhead_vs_plant": result.wall_time / duration / plant,
+              "solves": int(statistics[-1, STATISTICS.index("solves")]),
+              "failures": int(statistics[-1, STATISTICS.index("failures")]),
+              "solve_ms": {"p50": float(np.percentile(solve_ms, 50)), "p99": float(np.percentile(solve_ms, 99)),
+                           "max": float(solve_ms.max())} if solve_ms.size else {},
+              "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+    if metrics:
+        logs = {name: logger.FindLog(context) for name, logger in handles.loggers.items()}
+        clamps = handles.regulators.get_clamp_count_output_port().Eval(handles.regulators.GetMyContextFromRoot(context))[0]
+        report["metrics"] = banking_turn_metrics(handles, logs, result.wall_time, clamps)
+    return report
 
 
-def closed_loop_in_child(duration: float) -> dict:
+def closed_loop_in_child(duration: float, scenario: str = "free_flight", plant_step: float | None = None,
+                         metrics: bool = False) -> dict:
     """`closed_loop_run` in a fresh Python process, so that its peak memory is that run's alone."""
     import json
     import subprocess
     import sys
 
     code = ("import json; from aerobat_drake.benchmark import closed_loop_run; "
-            f"print(json.dumps(closed_loop_run({float(duration)!r})))")
+            f"print(json.dumps(closed_loop_run({float(duration)!r}, {scenario!r}, {plant_step!r}, {metrics!r})))")
     child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     if child.returncode != 0:
-        raise RuntimeError(f"the closed-loop run of {duration} s failed in its process (exit {child.returncode}):\n"
-                           f"{child.stderr[-3000:]}")
+        raise RuntimeError(f"the closed loop '{scenario}' of {duration} s failed in its process "
+                           f"(exit {child.returncode}):\n{child.stderr[-3000:]}")
     return json.loads(child.stdout.strip().splitlines()[-1])
 
 
+PLANT_STEPS = (1e-4, 2e-4, 5e-4)
+"""The plant steps of the plant-step study, s (the first is the paper's)."""
+
+PLANT_STEP_METRICS = ("roll_rms_error_deg", "roll_max_abs_error_deg", "pitch_mean_deg", "pitch_osc_amplitude_deg",
+                      "course_change_deg", "loop_closure_max_gap_m")
+"""The banking-turn metrics the plant-step study compares."""
+
+
+def plant_step_study(duration: float = 5.0, steps=PLANT_STEPS) -> dict:
+    """The banking turn (free flight) at each plant step in `steps`, each in its own process: its metrics
+    (PLANT_STEP_METRICS, the altitude change, the MPC's failures and the regulator clamps), wall time and
+    realtime factor, keyed by the step in µs ("step_100us")."""
+    study = {}
+    for step in steps:
+        run = closed_loop_in_child(duration, "free_flight", step, metrics=True)
+        m = run["metrics"]
+        study[f"step_{round(step * 1e6)}us"] = {
+            **{key: m[key] for key in PLANT_STEP_METRICS}, "altitude_change_m": m["displacement_m"][2],
+            "mpc_failures": m["mpc"]["failures"], "regulator_clamps": m["regulator_clamps"],
+            "wall_s": run["wall_s"], "realtime_factor": run["realtime_factor"],
+            "overhead_vs_plant": run["overhead_vs_plant"]}
+    return study
+
+
 def benchmark_report(repeats: int = 3, quick: bool = False, controller_ticks: int | None = None,
-                     sections=SECTIONS, progress=None) -> dict:
+                     sections=DEFAULT_SECTIONS, progress=None) -> dict:
     """The whole report (nested dicts; `flatten_report` gives the dotted keys of REPORT_KEYS).
 
     Args:
-        repeats: runs per figure (each figure is their median).
+        repeats: runs per figure (each figure is their median; the 20 s flight and the plant-step study
+            run once).
         quick: a smoke test on tiny settings (1 repeat unless given, short simulations, 3 controller
             ticks); the closed-loop entries keep their names and record the durations they ran.
         controller_ticks: problems in the controller's recorded sequence (default 100; quick: 3).
@@ -405,27 +498,35 @@ def benchmark_report(repeats: int = 3, quick: bool = False, controller_ticks: in
     if unknown:
         raise ValueError(f"sections {sorted(unknown)} are unknown: choose from {SECTIONS}")
     note = progress or (lambda message: None)
-    plant_s, derivative_repeats, open_loop_s = (0.02, 200, 0.02) if quick else (0.2, 3000, 0.2)
-    closed_loop = {"closed_loop_1s": 0.01, "closed_loop_5s": 0.02} if quick else {"closed_loop_1s": 1.0,
-                                                                                     "closed_loop_5s": 5.0}
+    plant_s, step_repeats, open_loop_s = (0.02, 200, 0.02) if quick else (0.2, 3000, 0.2)
+    loop_s, long_s, study_s = (0.02, 0.08, 0.02) if quick else (5.0, 20.0, 5.0)
     ticks = controller_ticks if controller_ticks is not None else (3 if quick else 100)
     report = {"machine": machine_info(),
               "settings": {"repeats": repeats, "quick": quick, "controller_ticks": ticks,
-                           "closed_loop_durations_s": closed_loop, "plant_step_s": 1e-4, "controller_rate_hz": 200}}
+                           "closed_loop_durations_s": {"closed_loop_5s": loop_s, "closed_loop_20s": long_s},
+                           "plant_step_s": 1e-4}}
     if "plant" in sections or "aero" in sections:
         note(f"plant and aerodynamics ({repeats} × {plant_s} s of flapping)")
-        report.update(plant_and_aero_costs(repeats, plant_s, derivative_repeats))
+        report.update(plant_and_aero_costs(repeats, plant_s, step_repeats))
     if "controller" in sections:
         note(f"controller ({repeats} × {ticks} problems, SNOPT, IPOPT and DirectCollocation)")
         report["controller"] = controller_costs(repeats, ticks, dircol_every=3 if quick else 5)
     if "open_loop" in sections:
         note(f"open loop ({repeats} × {open_loop_s} s)")
         report["open_loop"] = open_loop_cost(repeats, open_loop_s)
-    if "closed_loop" in sections:
-        for name, duration in closed_loop.items():
-            note(f"closed loop ({repeats} × {duration} s, each in its own process)")
-            report[name] = {**median_over(repeats, lambda duration=duration: closed_loop_in_child(duration)),
-                            "duration_s": duration}
+    if "closed_loop" in sections or "memory" in sections:
+        for name, scenario in (("closed_loop_5s", "free_flight"), ("closed_loop_collocation_5s", "roll_stand")):
+            note(f"closed loop '{scenario}' ({repeats} × {loop_s} s, each in its own process with the plant alone)")
+            report[name] = {**median_over(repeats, lambda scenario=scenario: closed_loop_in_child(loop_s, scenario)),
+                            "duration_s": loop_s, "scenario": scenario}
+    if "memory" in sections:
+        note(f"closed loop 'free_flight' for {long_s} s (peak memory)")
+        report["closed_loop_20s"] = {**closed_loop_in_child(long_s), "duration_s": long_s, "scenario": "free_flight"}
+        report["closed_loop_20s"]["peak_rss_vs_5s"] = (report["closed_loop_20s"]["peak_rss_mb"]
+                                                       / report["closed_loop_5s"]["peak_rss_mb"])
+    if "plant_step" in sections:
+        note(f"plant-step study (the free flight for {study_s} s at plant steps {PLANT_STEPS} s)")
+        report["plant_step"] = plant_step_study(study_s)
     return report
 
 

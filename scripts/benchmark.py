@@ -4,12 +4,17 @@
 
 Writes a JSON report (`--out`) and prints it as a table of dotted keys (times in ms unless the key names
 the unit): the machine; `plant.wall_per_sim_s` (the flapping plant without aerodynamics, wall s per
-simulated s); `aero.derivative_us` and `aero.wall_per_sim_s` (what Σ_Aero adds); the controller's solve
-times `controller.{snopt,ipopt,dircol_baseline}.solve_ms.{p50,p95,p99,max}` and
-`controller.speedup_vs_dircol`; `open_loop.wall_per_sim_s` (the banking turn's diagram without the
-controller); `closed_loop_1s` and `closed_loop_5s` (the banking turn through build_diagram and simulate,
-each run in its own process: realtime factor, wall time, peak memory). Each figure is the median of
-`--repeats` runs. `--quick` is a smoke test on tiny settings (its closed-loop runs are 10 and 20 ms long).
+simulated s); `aero.lag_step_us`, `aero.forces_fresh_inputs_us` and `aero.wall_per_sim_s` (what Σ_Aero
+costs and adds); the controller's solve times on recorded problems
+`controller.{snopt,ipopt,dircol_baseline}.solve_ms.{p50,p95,p99,max}` and `controller.speedup_vs_dircol`;
+`open_loop.wall_per_sim_s` (the banking turn's diagram without the controller); `closed_loop_5s` (the
+banking turn in free flight, the cycle MPC) and `closed_loop_collocation_5s` (the roll stand, the paper's
+collocation controller at 200 Hz), each through build_diagram and simulate in its own process with the
+plant alone timed in the same process: realtime factor, `overhead_vs_plant` (closed-loop over plant-alone
+wall time), the solve times in the loop `solve_ms.{p50,p99,max}`, peak memory; `closed_loop_20s` (section
+`memory`: a 20 s flight's peak memory, and over the 5 s flight's); `plant_step` (section `plant_step`,
+not run by default: the banking turn's metrics at plant steps 1e-4, 2e-4 and 5e-4 s). Each figure is the
+median of `--repeats` runs. `--quick` is a smoke test on tiny settings (its closed loops are 20 and 80 ms).
 """
 
 import argparse
@@ -17,7 +22,7 @@ import json
 import math
 from pathlib import Path
 
-from aerobat_drake.benchmark import SECTIONS, benchmark_report, flatten_report
+from aerobat_drake.benchmark import DEFAULT_SECTIONS, SECTIONS, benchmark_report, flatten_report
 from aerobat_drake.cli import command
 from aerobat_drake.io import write_json_atomically
 
@@ -44,8 +49,8 @@ def main(argv=None) -> None:
     parser.add_argument("--quick", action="store_true", help="smoke test on tiny settings")
     parser.add_argument("--controller-ticks", type=int, default=None,
                         help="problems in the controller's recorded sequence (default 100; --quick: 3)")
-    parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
-                        help="parts to run (default: all)")
+    parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(DEFAULT_SECTIONS),
+                        help="parts to run (default: all but plant_step, the plant-step study)")
     parser.add_argument("--out", type=Path, default=Path("results/benchmark.json"), help="JSON report to write")
     args = parser.parse_args(argv)
     repeats = args.repeats if args.repeats is not None else (1 if args.quick else 3)

@@ -392,7 +392,7 @@ def test_plant_wing_bodies_carry_the_strips_where_the_prescribed_gait_puts_them(
     fix_motion(reference, reference_context, *motion(t))
     expected = {int(f.body_index): f.F_Bq_W.get_coeffs()
                 for f in reference.get_spatial_forces_output_port().Eval(reference_context)}
-    forces = aero.get_spatial_forces_output_port().Eval(aero.GetMyContextFromRoot(context))
+    forces = aero.spatial_forces_at(aero.GetMyContextFromRoot(context))
     assert len(forces) == 4
     for force in forces:
         name = aerobat.plant.get_body(force.body_index).name()
@@ -446,8 +446,43 @@ def test_strip_forces_sum_to_the_body_wrenches():
                            SpatialVelocity([0.5, -0.2, 0.1], [2.0, 0.3, -0.5]))
     aero_context = aero.GetMyContextFromRoot(context)
     strip_force = aero.get_strip_force_output_port().Eval(aero_context).reshape(-1, 3)
-    total = sum(np.asarray(f.F_Bq_W.translational()) for f in aero.get_spatial_forces_output_port().Eval(aero_context))
+    total = sum(np.asarray(f.F_Bq_W.translational()) for f in aero.spatial_forces_at(aero_context))
     assert np.linalg.norm(total) > 1e-3
     np.testing.assert_allclose(strip_force.sum(axis=0), total, rtol=1e-12, atol=1e-15)
     lift, drag = (aero.get_strip_output_port(n).Eval(aero_context) for n in ("strip_lift", "strip_drag"))
     np.testing.assert_allclose(np.linalg.norm(strip_force, axis=1), np.hypot(lift, drag), rtol=1e-9)
+
+
+def test_stepping_with_the_plant_holds_the_forces_of_the_plant_state_after_each_step():
+    """With the plant's time step, the spatial-force output is the state Σ_Aero sets half a step after each
+    plant step: the forces at the plant's new state and the lag states stepped by RK4 (so the forces of the
+    initial state until the first step, then those of each new state), and the lag states follow
+    the same ODE as continuous ones to the integrator's accuracy."""
+    from aerobat_drake.benchmark import flapping_aerobat
+
+    simulator, aerobat, aero = flapping_aerobat(with_aero=True)
+    assert aero.time_step == aerobat.plant.time_step()
+    context = simulator.get_mutable_context()
+    aero_context = aero.GetMyContextFromRoot(context)
+    simulator.Initialize()
+    held = aero.get_spatial_forces_output_port().Eval(aero_context)
+    initial = aero.spatial_forces_at(aero_context)
+    for a, b in zip(held, initial):
+        np.testing.assert_array_equal(a.F_Bq_W.get_coeffs(), b.F_Bq_W.get_coeffs())
+    h = aero.time_step
+    for k in range(1, 4):
+        simulator.AdvanceTo(k * h)  # the plant has stepped k times, Σ_Aero k times (at k h − h/2)
+        for a, b in zip(aero.get_spatial_forces_output_port().Eval(aero_context), aero.spatial_forces_at(aero_context)):
+            np.testing.assert_allclose(a.F_Bq_W.get_coeffs(), b.F_Bq_W.get_coeffs(), rtol=1e-12, atol=1e-15)
+    # One lag step against the exact solution of ξ̇ = Mξ + c over h at the airflow it steps at (the plant's
+    # state after its step at 3h).
+    from scipy.linalg import expm
+
+    simulator.AdvanceTo(3.25 * h)
+    xi = aero.lag_state(aero_context)
+    paper = aero.state_space(aero_context)  # ξ̇ = A ξ + B y1
+    M, c = paper.A, paper.B @ paper.y1
+    step = expm(M * h)
+    exact = step @ xi + np.linalg.solve(M, (step - np.eye(len(xi))) @ c)
+    simulator.AdvanceTo(3.75 * h)
+    np.testing.assert_allclose(aero.lag_state(aero_context), exact, rtol=1e-10, atol=1e-13)

@@ -25,7 +25,8 @@ def test_quick_report_has_every_figure_as_a_finite_number(quick_run, capsys):
         assert isinstance(value, (int, float)) and not isinstance(value, bool), f"{key} = {value!r}"
         assert math.isfinite(value), f"{key} = {value!r}"
     # the closed-loop entries record the durations they ran (quick: shorter than their names)
-    assert 0 < quick_run["closed_loop_1s"]["duration_s"] < quick_run["closed_loop_5s"]["duration_s"]
+    assert 0 < quick_run["closed_loop_5s"]["duration_s"] < quick_run["closed_loop_20s"]["duration_s"]
+    assert quick_run["closed_loop_collocation_5s"]["scenario"] == "roll_stand"
     assert quick_run["settings"]["quick"] is True and quick_run["settings"]["repeats"] == 1
 
 
@@ -39,7 +40,7 @@ def test_machine_is_recorded(quick_run):
 def test_table_prints_every_key(tmp_path, capsys):
     main(["--quick", "--sections", "plant", "aero", "--out", str(tmp_path / "r.json")])
     table = capsys.readouterr().out
-    for key in ("machine.cpu_model", "plant.wall_per_sim_s", "aero.derivative_us", "aero.wall_per_sim_s"):
+    for key in ("machine.cpu_model", "plant.wall_per_sim_s", "aero.lag_step_us", "aero.wall_per_sim_s"):
         assert key in table
     assert json.loads((tmp_path / "r.json").read_text())["plant"]["wall_per_sim_s"] > 0
 
