@@ -76,28 +76,15 @@ def flapping_aerobat(with_aero: bool, free_floating: bool = True):
 
 
 def aero_step_cost(repeats: int = 3000) -> dict:
-    """Σ_Aero on the full plant (16 strips, 32 lag states) as it steps with the plant: median wall time of
-    one evaluation, µs, in isolation (warm caches).
-
-    aero_lag_step_us: the lag states' RK4 step (the discrete update) after a change of ξ, the airflow cached;
-    aero_forces_fresh_inputs_us: the spatial-force output after a change of the plant state (the strips'
-    bodies' kinematics, the airflow, the Wagner equations, the loads); *_setup_us: the state change alone.
-    """
-    import numpy as np
-
+    """Σ_Aero on the full plant (16 strips, 32 lag states): median wall time of one evaluation of its forces
+    after a change of the plant state (the strips' bodies' kinematics, the airflow, the Wagner equations,
+    the loads: `spatial_forces_at`), in isolation (warm caches), µs; *_setup_us: the state change alone.
+    (In a simulation Σ_Aero does this once per plant step, with one RK4 step of the lag states.)"""
     simulator, aerobat, aero = flapping_aerobat(with_aero=True)
     root = simulator.get_mutable_context()
     context = aero.GetMyMutableContextFromRoot(root)
     plant_context = aerobat.plant.GetMyMutableContextFromRoot(root)
     q = aerobat.plant.GetPositions(plant_context)
-    states = np.random.default_rng(0).normal(scale=0.01, size=(64, aero.num_lag_states()))
-    update = aero.AllocateDiscreteVariables()
-    forces_port = aero.get_spatial_forces_output_port()
-    k = [0]
-
-    def new_state():
-        k[0] = (k[0] + 1) % len(states)
-        aero.set_lag_state(context, states[k[0]])
 
     def median_us(call) -> float:
         for _ in range(100):
@@ -111,10 +98,8 @@ def aero_step_cost(repeats: int = 3000) -> dict:
 
     return {
         "aero_strips": aero.strips.count,
-        "aero_lag_step_us": median_us(lambda: (new_state(), aero.CalcForcedDiscreteVariableUpdate(context, update))),
-        "aero_lag_step_setup_us": median_us(new_state),
         "aero_forces_fresh_inputs_us": median_us(
-            lambda: (aerobat.plant.SetPositions(plant_context, q), forces_port.Eval(context))),
+            lambda: (aerobat.plant.SetPositions(plant_context, q), aero.spatial_forces_at(context))),
         "aero_forces_fresh_inputs_setup_us": median_us(lambda: aerobat.plant.SetPositions(plant_context, q)),
     }
 
@@ -271,7 +256,7 @@ def controller_solve_times(ticks: int = 100, dircol_every: int = 5, model_file=N
 # ----- The performance report of scripts/benchmark.py: plant, aerodynamics, controller, closed loop ------
 
 REPORT_KEYS = (
-    "plant.wall_per_sim_s", "aero.lag_step_us", "aero.forces_fresh_inputs_us", "aero.wall_per_sim_s",
+    "plant.wall_per_sim_s", "aero.forces_fresh_inputs_us", "aero.wall_per_sim_s",
     *(f"controller.{solver}.solve_ms.{q}" for solver in ("snopt", "ipopt", "dircol_baseline")
       for q in ("p50", "p95", "p99", "max")),
     "controller.speedup_vs_dircol",
@@ -329,14 +314,13 @@ def _medians(samples: list[dict]) -> dict:
 
 def plant_and_aero_costs(repeats: int = 3, duration: float = 0.2, step_repeats: int = 3000) -> dict:
     """The flapping full plant without aerodynamics (wall s per simulated s, `aero_simulation_overhead`) and
-    Σ_Aero's cost: its lag step and its spatial forces after a change of the plant state (µs, the state
-    change itself subtracted; `aero_step_cost`), and the wall time it adds per simulated second."""
+    Σ_Aero's cost: its spatial forces after a change of the plant state (µs, the state change itself
+    subtracted; `aero_step_cost`), and the wall time it adds per simulated second."""
     overhead = median_over(repeats, lambda: aero_simulation_overhead(duration))
 
     def step():
         cost = aero_step_cost(step_repeats)
-        return {"lag_step_us": cost["aero_lag_step_us"] - cost["aero_lag_step_setup_us"],
-                "forces_fresh_inputs_us": (cost["aero_forces_fresh_inputs_us"]
+        return {"forces_fresh_inputs_us": (cost["aero_forces_fresh_inputs_us"]
                                            - cost["aero_forces_fresh_inputs_setup_us"])}
 
     return {"plant": {"wall_per_sim_s": overhead["flapping_wall_per_sim_s_without_aero"], "duration_s": duration},
@@ -385,8 +369,9 @@ SCENARIO_DIRECTORY = Path(__file__).resolve().parents[1] / "scenarios"
 """The repository's scenarios (the benchmark runs from a checkout)."""
 
 
-def closed_loop_scenario(name: str, duration: float, plant_step: float | None = None):
-    """The Scenario of CLOSED_LOOP_SCENARIOS[`name`] flown for `duration` s, at `plant_step` (s; None: its own)."""
+def closed_loop_scenario(name: str, duration: float, plant_step: float | None = None, roll_offset: float = 0.0):
+    """The Scenario of CLOSED_LOOP_SCENARIOS[`name`] flown for `duration` s, at `plant_step` (s; None: its
+    own), its initial roll changed by `roll_offset` (rad)."""
     import dataclasses
 
     from aerobat_drake.scenario import Scenario, load_scenario
@@ -398,11 +383,12 @@ def closed_loop_scenario(name: str, duration: float, plant_step: float | None = 
     scenario.duration = duration
     if plant_step is not None:
         scenario.plant = dataclasses.replace(scenario.plant, time_step=plant_step)
+    scenario.initial.roll_pitch_yaw[0] += roll_offset
     return scenario
 
 
 def closed_loop_run(duration: float, scenario: str = "free_flight", plant_step: float | None = None,
-                    metrics: bool = False) -> dict:
+                    metrics: bool = False, roll_offset: float = 0.0) -> dict:
     """One closed loop (`closed_loop_scenario`) through `build_diagram` and `simulate`, and the plant alone
     (`flapping_aerobat` without aerodynamics, 0.3 s) just before and just after it in the same process.
 
@@ -420,7 +406,7 @@ def closed_loop_run(duration: float, scenario: str = "free_flight", plant_step: 
     from aerobat_drake.diagram import build_diagram, simulate
 
     before = flapping_wall_per_sim_s(False, 0.3)
-    handles = build_diagram(closed_loop_scenario(scenario, duration, plant_step))
+    handles = build_diagram(closed_loop_scenario(scenario, duration, plant_step, roll_offset))
     result = simulate(handles)
     plant = 0.5 * (before + flapping_wall_per_sim_s(False, 0.3))
     context = result.simulator.get_context()
@@ -442,14 +428,15 @@ def closed_loop_run(duration: float, scenario: str = "free_flight", plant_step: 
 
 
 def closed_loop_in_child(duration: float, scenario: str = "free_flight", plant_step: float | None = None,
-                         metrics: bool = False) -> dict:
+                         metrics: bool = False, roll_offset: float = 0.0) -> dict:
     """`closed_loop_run` in a fresh Python process, so that its peak memory is that run's alone."""
     import json
     import subprocess
     import sys
 
     code = ("import json; from aerobat_drake.benchmark import closed_loop_run; "
-            f"print(json.dumps(closed_loop_run({float(duration)!r}, {scenario!r}, {plant_step!r}, {metrics!r})))")
+            f"print(json.dumps(closed_loop_run({float(duration)!r}, {scenario!r}, {plant_step!r}, {metrics!r}, "
+            f"{float(roll_offset)!r})))")
     child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     if child.returncode != 0:
         raise RuntimeError(f"the closed loop '{scenario}' of {duration} s failed in its process "
@@ -465,15 +452,22 @@ PLANT_STEP_METRICS = ("roll_rms_error_deg", "roll_max_abs_error_deg", "pitch_mea
 """The banking-turn metrics the plant-step study compares."""
 
 
+NOISE_ROLL_OFFSET = 1e-4
+"""The start's roll change of the plant-step study's noise run, rad (0.006°)."""
+
+
 def plant_step_study(duration: float = 5.0, steps=PLANT_STEPS) -> dict:
     """The banking turn (free flight) at each plant step in `steps`, each in its own process: its metrics
     (PLANT_STEP_METRICS, the altitude change, the MPC's failures and the regulator clamps), wall time and
-    realtime factor, keyed by the step in µs ("step_100us")."""
+    realtime factor, keyed by the step in µs ("step_100us"); and the noise of those metrics, the same flight
+    at the first step from a start rolled by NOISE_ROLL_OFFSET ("step_100us_rolled_start")."""
     study = {}
-    for step in steps:
-        run = closed_loop_in_child(duration, "free_flight", step, metrics=True)
+    runs = [(f"step_{round(step * 1e6)}us", step, 0.0) for step in steps]
+    runs.append((f"step_{round(steps[0] * 1e6)}us_rolled_start", steps[0], NOISE_ROLL_OFFSET))
+    for name, step, roll_offset in runs:
+        run = closed_loop_in_child(duration, "free_flight", step, metrics=True, roll_offset=roll_offset)
         m = run["metrics"]
-        study[f"step_{round(step * 1e6)}us"] = {
+        study[name] = {
             **{key: m[key] for key in PLANT_STEP_METRICS}, "altitude_change_m": m["displacement_m"][2],
             "mpc_failures": m["mpc"]["failures"], "regulator_clamps": m["regulator_clamps"],
             "wall_s": run["wall_s"], "realtime_factor": run["realtime_factor"],

@@ -25,6 +25,7 @@ from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer, VectorLogSink
+from threadpoolctl import threadpool_limits
 
 from aerobat_drake.aero import IndicialAero, add_indicial_aero
 from aerobat_drake.config import ConfigError, validate
@@ -235,7 +236,9 @@ def simulate(handles: AerobatDiagram, duration: float | None = None, progress: b
     """Runs the diagram from its initial state for `duration` (default: the scenario's), s.
 
     Every `check_interval` of simulated time it checks that every system's state is finite (and updates
-    the progress bar, if asked for).
+    the progress bar, if asked for). BLAS is held to one thread meanwhile: the simulation's products are
+    small, and idle OpenBLAS threads spinning on a busy 2-core machine made the cycle MPC's solves and the
+    per-step arithmetic several times slower.
 
     Raises:
         SimulationDiverged: naming the time and the system whose state became non-finite, or the time at
@@ -251,15 +254,17 @@ def simulate(handles: AerobatDiagram, duration: float | None = None, progress: b
     start = time.perf_counter()
     t = 0.0
     try:
-        while t < duration:
-            t = min(duration, t + check_interval)
-            try:
-                simulator.AdvanceTo(t)
-            except RuntimeError as e:
-                _check_finite(handles.diagram, context, context.get_time())  # names the system, if it can
-                raise SimulationDiverged(f"the simulation failed near t = {context.get_time():.4f} s: {e}") from e
-            _check_finite(handles.diagram, context, context.get_time())
-            bar.update(t)
+        with threadpool_limits(limits=1, user_api="blas"):
+            while t < duration:
+                t = min(duration, t + check_interval)
+                try:
+                    simulator.AdvanceTo(t)
+                except RuntimeError as e:
+                    _check_finite(handles.diagram, context, context.get_time())  # names the system, if it can
+                    raise SimulationDiverged(f"the simulation failed near t = {context.get_time():.4f} s: "
+                                             f"{e}") from e
+                _check_finite(handles.diagram, context, context.get_time())
+                bar.update(t)
     finally:
         bar.close()
     return RunResult(simulator, time.perf_counter() - start)

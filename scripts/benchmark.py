@@ -4,7 +4,7 @@
 
 Writes a JSON report (`--out`) and prints it as a table of dotted keys (times in ms unless the key names
 the unit): the machine; `plant.wall_per_sim_s` (the flapping plant without aerodynamics, wall s per
-simulated s); `aero.lag_step_us`, `aero.forces_fresh_inputs_us` and `aero.wall_per_sim_s` (what Σ_Aero
+simulated s); `aero.forces_fresh_inputs_us` and `aero.wall_per_sim_s` (what Σ_Aero
 costs and adds); the controller's solve times on recorded problems
 `controller.{snopt,ipopt,dircol_baseline}.solve_ms.{p50,p95,p99,max}` and `controller.speedup_vs_dircol`;
 `open_loop.wall_per_sim_s` (the banking turn's diagram without the controller); `closed_loop_5s` (the

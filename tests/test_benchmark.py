@@ -40,7 +40,7 @@ def test_machine_is_recorded(quick_run):
 def test_table_prints_every_key(tmp_path, capsys):
     main(["--quick", "--sections", "plant", "aero", "--out", str(tmp_path / "r.json")])
     table = capsys.readouterr().out
-    for key in ("machine.cpu_model", "plant.wall_per_sim_s", "aero.lag_step_us", "aero.wall_per_sim_s"):
+    for key in ("machine.cpu_model", "plant.wall_per_sim_s", "aero.forces_fresh_inputs_us", "aero.wall_per_sim_s"):
         assert key in table
     assert json.loads((tmp_path / "r.json").read_text())["plant"]["wall_per_sim_s"] > 0
 
