@@ -59,6 +59,12 @@ def check_choice(path: str, value: str, choices: typing.Iterable[str]) -> None:
         _fail(path, value, f"must be one of {list(choices)}")
 
 
+def check_seed(path: str, value) -> None:
+    """Requires an integer >= 0 (a random generator's seed)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        _fail(path, value, "must be an integer >= 0")
+
+
 def check_length(path: str, values, length: int) -> None:
     """Requires a sequence of exactly `length` finite numbers."""
     if len(values) != length or not all(math.isfinite(v) for v in values):

@@ -10,6 +10,11 @@ With control, the regulators' commands come from the collocation controller inst
     reference ──[roll, pitch]──────────────┐
     plant ──state──> body_sensor ──body state, crank angle, air velocity──> controller ──Ω──> regulators
     regulators ──[L, L̇]────────────────────┘
+
+A scenario's perturbations are wired in where they act: a gust or turbulence replaces the fixed wind by a
+wind source (feeding the aerodynamics and the body sensor, whose air velocity, like an airspeed sensor's,
+includes the gust); sensor noise sits between the body sensor's body state and the controller; regulator
+faults are the regulators' own; model error changes the plant and the aerodynamics, not the controller.
 """
 
 from __future__ import annotations
@@ -31,8 +36,9 @@ from aerobat_drake.config import ConfigError, validate
 from aerobat_drake.control import DEFAULT_MODEL_FILE, CollocationController, PredictionModel
 from aerobat_drake.control.cycle_mpc import CycleMPC
 from aerobat_drake.control.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
+from aerobat_drake.disturbances import WindSource
 from aerobat_drake.reference import make_reference_source
-from aerobat_drake.sensors import BodySensor, CycleMeanFilter
+from aerobat_drake.sensors import BodySensor, CycleMeanFilter, SensorNoise
 from aerobat_drake.visualization import ReplayVisualizers, add_visualization
 from aerobat_drake.generator import Generator
 from aerobat_drake.plant import AerobatPlant, add_aerobat
@@ -53,27 +59,31 @@ class AerobatDiagram:
     loggers: dict[str, VectorLogSink]
     visualizers: ReplayVisualizers | None
     scenario: Scenario
+    wind: WindSource | None = None
+    """The wind source of a scenario with a gust or turbulence (else the wind is the fixed input)."""
 
 
 def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> AerobatDiagram:
     """Builds the diagram of `scenario`: plant, generator, regulators, aerodynamics, and either the
     controller with its reference and sensor or held regulator commands; loggers of every signal.
 
-    Exported ports: inputs ``wind_velocity_W`` (with aerodynamics) and ``regulator_commands`` (without
-    control), which `set_initial_state` fixes to the scenario's wind and held commands; outputs
-    ``plant_state``, ``regulator_state`` and, with control, ``regulator_command``.
+    Exported ports: inputs ``wind_velocity_W`` (with aerodynamics, unless a gust or turbulence brings a wind
+    source) and ``regulator_commands`` (without control), which `set_initial_state` fixes to the scenario's
+    wind and held commands; outputs ``plant_state``, ``regulator_state`` and, with control,
+    ``regulator_command``.
     With a `meshcat`, the robot and the aerodynamic force arrows are drawn (and recorded for a replay).
     """
     validate(scenario, "scenario")
     builder = DiagramBuilder()
-    aerobat = add_aerobat(builder, scenario.plant)
+    plant_config, aero_config = scenario.model_error.apply(scenario.plant, scenario.aero)
+    aerobat = add_aerobat(builder, plant_config)
     plant = aerobat.plant
     generator = builder.AddSystem(Generator(scenario.generator))
     # The commands are held between the controller's updates (or fixed, without control): the regulators
     # check them for clamping once per controller period instead of after every plant step.
     servo_step = scenario.plant.time_step if scenario.regulators.servo_integration == "plant_step" else None
     regulators = builder.AddSystem(RegulatorActuators(scenario.regulators, command_period=scenario.controller.period,
-                                                      time_step=servo_step))
+                                                      time_step=servo_step, faults=scenario.regulator_faults))
     mux = builder.AddNamedSystem("set_point_mux", Multiplexer([4, 12]))
     builder.Connect(generator.get_crank_desired_state_output_port(), mux.get_input_port(0))
     builder.Connect(regulators.get_state_output_port(), mux.get_input_port(1))
@@ -84,15 +94,23 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
         "plant_state": LogVectorOutput(plant.get_state_output_port(), builder, scenario.log_period),
         "regulator_state": LogVectorOutput(regulators.get_state_output_port(), builder, scenario.log_period),
     }
-    aero = None
+    aero = wind = None
     if scenario.aerodynamics:
-        aero = add_indicial_aero(builder, plant, scenario.aero, geometry=aerobat.geometry,
+        aero = add_indicial_aero(builder, plant, aero_config, geometry=aerobat.geometry,
                                  planform=scenario.plant.model.planform)
         aero.set_name("aero")
-        # The wind enters as an exported input that `simulate` fixes to the scenario's value: a fixed input
-        # does not go stale when time advances (a ConstantVectorSource's output does, which would make the
-        # aerodynamics recompute their kinematics at every integrator stage).
-        wind_input = builder.ExportInput(aero.get_wind_velocity_input_port(), "wind_velocity_W")
+        if scenario.disturbances.enabled:
+            # Sampled at the plant's step (its output is its discrete state): the aerodynamics' kinematics
+            # then go stale once per plant step, as they do anyway, not at every integrator stage.
+            wind = builder.AddSystem(WindSource(scenario.wind, scenario.disturbances, scenario.plant.time_step,
+                                                scenario.duration))
+            builder.Connect(wind.get_output_port(), aero.get_wind_velocity_input_port())
+            loggers["wind_velocity_W"] = LogVectorOutput(wind.get_output_port(), builder, scenario.log_period)
+        else:
+            # The wind enters as an exported input that `simulate` fixes to the scenario's value: a fixed
+            # input does not go stale when time advances (a ConstantVectorSource's output does, which would
+            # make the aerodynamics recompute their kinematics at every integrator stage).
+            wind_input = builder.ExportInput(aero.get_wind_velocity_input_port(), "wind_velocity_W")
         for name in ("strip_circulation", "strip_angle_of_attack"):
             loggers[name] = LogVectorOutput(aero.get_strip_output_port(name), builder, scenario.log_period)
         loggers["strip_bound_vortex_W"] = LogVectorOutput(aero.get_bound_vortex_output_port(), builder, scenario.log_period)
@@ -113,9 +131,16 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
         sensor = builder.AddSystem(BodySensor(aerobat))
         reference = builder.AddSystem(make_reference_source(scenario.reference, scenario.duration))
         sensor.connect(builder, aerobat)
-        if aero is not None:
+        if wind is not None:
+            builder.Connect(wind.get_output_port(), sensor.get_wind_velocity_input_port())
+        elif aero is not None:
             builder.ConnectInput(wind_input, sensor.get_wind_velocity_input_port())
         body_state, air_velocity = sensor.GetOutputPort("body_state"), sensor.GetOutputPort("air_velocity_B")
+        if scenario.sensor_noise.enabled:  # a fresh draw for each of the controller's samples
+            period = controller.model.period if scenario.controller_type == "cycle_mpc" else scenario.controller.period
+            noise = builder.AddSystem(SensorNoise(scenario.sensor_noise, period))
+            builder.Connect(body_state, noise.get_input_port())
+            body_state = noise.get_output_port()
         if scenario.controller_type == "collocation" and scenario.controller.cycle_mean_measurement:
             means = []
             for name, port, angles in (("body_state", body_state, (0, 1, 2)), ("air_velocity", air_velocity, ())):
@@ -149,13 +174,14 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
     builder.ExportOutput(regulators.get_state_output_port(), "regulator_state")
     diagram = builder.Build()
     diagram.set_name("aerobat")
-    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, controller, loggers, visualizers, scenario)
+    return AerobatDiagram(diagram, aerobat, generator, regulators, aero, controller, loggers, visualizers, scenario,
+                          wind)
 
 
 def set_initial_state(handles: AerobatDiagram, root_context) -> None:
     """Sets the wings assembled at the generator's initial crank angle and rate, the regulators at the
-    scenario's initial lengths, the body at the scenario's initial pose and velocity, and the wind and (without
-    a controller) the held regulator commands."""
+    scenario's initial lengths, the body at the scenario's initial pose and velocity, and the wind (unless a
+    wind source brings it) and (without a controller) the held regulator commands."""
     scenario = handles.scenario
     initial = scenario.initial
     lengths = np.asarray(initial.regulator_lengths)
@@ -164,7 +190,9 @@ def set_initial_state(handles: AerobatDiagram, root_context) -> None:
                                 scenario.generator.crank_rate)
     handles.regulators.set_state(handles.regulators.GetMyMutableContextFromRoot(root_context), lengths)
     if handles.aero is not None:
-        handles.diagram.GetInputPort("wind_velocity_W").FixValue(root_context, np.asarray(scenario.wind, dtype=float))
+        if handles.wind is None:
+            handles.diagram.GetInputPort("wind_velocity_W").FixValue(root_context,
+                                                                     np.asarray(scenario.wind, dtype=float))
         if initial.wagner_states:
             aero_context = handles.aero.GetMyMutableContextFromRoot(root_context)
             if len(initial.wagner_states) != handles.aero.num_lag_states():

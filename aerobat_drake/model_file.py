@@ -59,12 +59,16 @@ class ModelConfig:
     and z (yaw), kg·m². [S] The Aerobat group's 24 g model ("updated with mass property"); the 25 × 40 mm
     cylinder of the body's mass that this model used before, about [4.0e-6, 3.7e-6, 3.7e-6], is 26× smaller
     in pitch, and with it the flapping alone swings the body by ±21° per cycle."""
+    body_center_of_mass: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """p_BBcm, where the body link's centre of mass lies in B, m. B is defined at it (the default, zero); a
+    scenario's model error (`ModelErrorConfig.center_of_mass_offset`) moves it."""
     planform: WingPlanform = dataclasses.field(default_factory=WingPlanform)
     """The wings' membrane planform: the aerodynamic strips and the membranes drawn in the model."""
 
     def validate(self, path: str) -> None:
         check_range(f"{path}.wing_plane_x", self.wing_plane_x, -0.1, 0.1)
         check_length(f"{path}.body_inertia", self.body_inertia, 3)
+        check_length(f"{path}.body_center_of_mass", self.body_center_of_mass, 3)
         for k, moment in enumerate(self.body_inertia):
             check_positive(f"{path}.body_inertia[{k}]", moment)
         ixx, iyy, izz = self.body_inertia
@@ -245,7 +249,7 @@ def aerobat_sdf(config: ModelConfig = ModelConfig(), geometry: ArmwingGeometry =
                    "      <visual name='head'>\n        <pose>0.028 0 0.004 0 0 0</pose>\n"
                    "        <geometry><sphere><radius>0.014</radius></sphere></geometry>\n"
                    "        <material><diffuse>0.3 0.25 0.22 1</diffuse></material>\n      </visual>\n")
-    out.append(_link("body", (0, 0, 0), _inertia_xml(c.lumped_body_mass, (0, 0, 0), *c.body_inertia), body_visual))
+    out.append(_link("body", (0, 0, 0), _inertia_xml(c.lumped_body_mass, c.body_center_of_mass, *c.body_inertia), body_visual))
     bone, link_rgba, membrane_rgba = "0.85 0.85 0.8 1", "0.55 0.55 0.6 1", "0.2 0.15 0.15 0.85"
     xw = c.wing_plane_x
     for side, s in SIDES:

@@ -23,10 +23,15 @@ linear system with a constant input there and the step is its exact solution x �
 Ψ = ∫₀ʰ e^(Sτ)dτ, precomputed), except when a rate is at or reaches its limit, where the step is one
 classical RK4 step of the rate-limited equations. "continuous": [L, L̇] is continuous state, integrated by
 the simulator's integrator.
+
+Faults (`RegulatorFaultConfig`, all off by default) change the plant's servos and not the controller's
+model of them: one regulator can stick at a given time, either held where it is or driven to a stroke end
+whatever it is commanded, and each servo can have its own natural frequency.
 """
 
 
 import dataclasses
+import math
 
 import numba
 import numpy as np
@@ -35,8 +40,10 @@ from pydrake.common.value import Value
 from pydrake.systems.framework import (BasicVector, Context, ContinuousState, ContinuousStateIndex, DiscreteStateIndex,
                                        DiscreteValues, LeafSystem, ValueProducer)
 
-from aerobat_drake.config import ConfigError, check_choice, check_interval, check_positive, check_range
+from aerobat_drake.config import (ConfigError, check_choice, check_interval, check_length, check_nonnegative,
+                                  check_positive, check_range)
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
+from aerobat_drake.plant import REGULATOR_NAMES
 
 _REFERENCE_STROKES = {s.name: (s.minimum, s.maximum) for s in REGULATOR_STROKES}
 CLAMP_COUNT_TOLERANCE = 1e-9
@@ -88,6 +95,40 @@ class RegulatorConfig:
         return np.array([[0.0, 1.0], [-wn**2, -2 * zeta * wn]]), np.array([[0.0], [wn**2]])
 
 
+STUCK_MODES = ("hold", "min", "max")
+"""Choices of `RegulatorFaultConfig.stuck_mode`."""
+
+
+@dataclasses.dataclass
+class RegulatorFaultConfig:
+    """How the plant's regulator servos differ from those the controller's model assumes; all off by default.
+
+    Only `RegulatorActuators` sees these: the controller keeps its model (the cycle MPC's flap-cycle map
+    and the collocation controller's prediction model are built with the nominal `RegulatorConfig`).
+    """
+
+    stuck_regulator: str = ""
+    """The regulator that sticks, one of REGULATOR_NAMES ("left_l3b", "left_l5a", "left_l5b", "right_l3b",
+    "right_l5a", "right_l5b"); "": none."""
+    stuck_time: float = 1.0
+    """When it sticks, s."""
+    stuck_mode: str = "hold"
+    """"hold": it stops where it is at `stuck_time` (its rate cut to zero) and stays there; "min" or "max":
+    its servo drives it to that end of its stroke, where it stays. Either way, whatever it is commanded."""
+    natural_frequencies: list[float] = dataclasses.field(default_factory=list)
+    """ωn of each of the six plant servos [left L3b, L5a, L5b, right L3b, L5a, L5b], rad/s; empty: every
+    servo at `RegulatorConfig.natural_frequency`, the value the controller's model assumes."""
+
+    def validate(self, path: str) -> None:
+        check_choice(f"{path}.stuck_regulator", self.stuck_regulator, ("",) + REGULATOR_NAMES)
+        check_nonnegative(f"{path}.stuck_time", self.stuck_time)
+        check_choice(f"{path}.stuck_mode", self.stuck_mode, STUCK_MODES)
+        if self.natural_frequencies:
+            check_length(f"{path}.natural_frequencies", self.natural_frequencies, 6)
+            for k, wn in enumerate(self.natural_frequencies):
+                check_positive(f"{path}.natural_frequencies[{k}]", wn)
+
+
 @numba.njit(cache=True)
 def servo_derivatives(x, forcing, servo_matrix, max_rate):
     """ẋ = S x + forcing of the servos' state x = [L (6), L̇ (6)] under `forcing` [0; ωn² Ω_clamped], with the
@@ -121,25 +162,27 @@ class RegulatorActuators(LeafSystem):
     Input port ``commanded_lengths`` (6, m). Output ports ``state`` ([L (6), L̇ (6)], m and m/s; the plant's
     regulator set point), ``lengths`` (6, m) and ``clamp_count`` (1: channels clamped so far, counted once per
     new command sample). State [L, L̇]: continuous (`time_step` None), or discrete, stepped every `time_step`
-    seconds (module docstring); discrete state [last command (6), clamp count (1)].
+    seconds (module docstring); discrete state [last command (6), clamp count (1)] and, with a stuck
+    regulator, [stuck (0 or 1)], set by an event at the stuck time.
 
     `command_period` (s): None if the command may change at any step (the bookkeeping then checks it after
     every step); else the command is held between multiples of this period (e.g. the controller's), and is
-    checked half a period after each of them.
+    checked half a period after each of them. `faults`: the plant's servo faults (RegulatorFaultConfig).
     """
 
     def __init__(self, config: RegulatorConfig = RegulatorConfig(), command_period: float | None = None,
-                 time_step: float | None = None):
+                 time_step: float | None = None, faults: RegulatorFaultConfig = RegulatorFaultConfig()):
         super().__init__()
         config.validate("regulators")
+        faults.validate("regulator_faults")
         if command_period is not None:
             check_positive("command_period", command_period)
         if time_step is not None:
             check_positive("time_step", time_step)
-        self._config = config
+        self._config, self._faults = config, faults
         self._lower, self._upper = config.stroke_limits()
-        self._wn2 = config.natural_frequency**2
-        self._two_zeta_wn = 2 * config.damping_ratio * config.natural_frequency
+        wn = np.asarray(faults.natural_frequencies or [config.natural_frequency] * 6, dtype=float)
+        self._wn2 = wn**2
         self.set_name("regulators")
         nominal = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
         self._command = self.DeclareVectorInputPort("commanded_lengths", 6)
@@ -147,10 +190,18 @@ class RegulatorActuators(LeafSystem):
         # the clamp runs once per new command, not at every integrator stage or step (with discrete steps the
         # entry also holds the step's response to the forcing, Ψ·forcing, after it).
         self._servo_matrix = np.block([[np.zeros((6, 6)), np.eye(6)],
-                                       [-self._wn2 * np.eye(6), -self._two_zeta_wn * np.eye(6)]])
+                                       [-np.diag(self._wn2), -np.diag(2 * config.damping_ratio * wn)]])
+        forcing_prerequisites = {self._command.ticket()}
+        self._stuck_channel = None
+        if faults.stuck_regulator:
+            self._stuck_channel = REGULATOR_NAMES.index(faults.stuck_regulator)
+            self._stuck = self.DeclareDiscreteState([0.0])
+            forcing_prerequisites.add(self.discrete_state_ticket(self._stuck))
+            # Once, at the stuck time (an infinite period: no second event).
+            self.DeclarePeriodicUnrestrictedUpdateEvent(math.inf, faults.stuck_time, self._stick)
         self._forcing = self.DeclareCacheEntry(
             "servo forcing", ValueProducer(allocate=Value[object](np.zeros(12)).Clone, calc=self._calc_forcing),
-            {self._command.ticket()})
+            forcing_prerequisites)
         self.time_step = time_step
         """The period of the discrete servo steps, s; None: [L, L̇] is continuous state."""
         initial = np.concatenate([nominal, np.zeros(6)])
@@ -196,7 +247,8 @@ class RegulatorActuators(LeafSystem):
 
     def set_state(self, context: Context, lengths, rates=np.zeros(6)) -> None:
         """Sets the servo lengths (m) and rates (m/s) in this system's context; lengths must lie inside the
-        strokes. The last command is set to the lengths, so holding them is not counted as a new command."""
+        strokes. The last command is set to the lengths, so holding them is not counted as a new command.
+        (A stuck regulator's fault state is left as it is: unstuck in a new context.)"""
         lengths = np.asarray(lengths, dtype=float)
         if np.any(lengths < self._lower - 1e-12) or np.any(lengths > self._upper + 1e-12):
             raise ValueError(f"regulator lengths {lengths.tolist()} m lie outside the strokes "
@@ -218,23 +270,49 @@ class RegulatorActuators(LeafSystem):
         """The command limited to the strokes, m."""
         return np.clip(command, self._lower, self._upper)
 
+    def _is_stuck(self, context: Context) -> bool:
+        return self._stuck_channel is not None and context.get_discrete_state(self._stuck).value()[0] > 0
+
+    def _is_held(self, context: Context) -> bool:
+        return self._faults.stuck_mode == "hold" and self._is_stuck(context)
+
     def _calc_forcing(self, context: Context, value) -> None:
-        forcing = np.concatenate([np.zeros(6), self._wn2 * self.clamp(self._command.Eval(context))])
+        command = self.clamp(self._command.Eval(context))
+        if self._faults.stuck_mode != "hold" and self._is_stuck(context):
+            k = self._stuck_channel
+            command[k] = (self._lower if self._faults.stuck_mode == "min" else self._upper)[k]
+        forcing = np.concatenate([np.zeros(6), self._wn2 * command])
         if self.time_step is not None:  # and the step's response to it, Ψ·forcing
             forcing = np.concatenate([forcing, self._forcing_matrix @ forcing])
         value.set_value(forcing)
 
     def DoCalcTimeDerivatives(self, context: Context, derivatives: ContinuousState) -> None:
         if self.time_step is None:  # (the simulator asks every system, continuous state or not)
-            derivatives.SetFromVector(servo_derivatives(context.get_continuous_state().CopyToVector(),
-                                                        self._forcing.Eval(context)[:12], self._servo_matrix,
-                                                        self._config.max_rate))
+            xdot = servo_derivatives(context.get_continuous_state().CopyToVector(), self._forcing.Eval(context)[:12],
+                                     self._servo_matrix, self._config.max_rate)
+            if self._is_held(context):
+                xdot[[self._stuck_channel, 6 + self._stuck_channel]] = 0.0
+            derivatives.SetFromVector(xdot)
 
     def _step_servos(self, context: Context, discrete_state: DiscreteValues) -> None:
         forcing = self._forcing.Eval(context)
-        discrete_state.set_value(self._servo, servo_step(
-            context.get_discrete_state(self._servo).value(), forcing[:12], forcing[12:], self._step_matrix,
-            self._servo_matrix, self._config.max_rate, self.time_step))
+        x = context.get_discrete_state(self._servo).value()
+        stepped = servo_step(x, forcing[:12], forcing[12:], self._step_matrix, self._servo_matrix,
+                             self._config.max_rate, self.time_step)
+        if self._is_held(context):
+            stepped[[self._stuck_channel, 6 + self._stuck_channel]] = [x[self._stuck_channel], 0.0]
+        discrete_state.set_value(self._servo, stepped)
+
+    def _stick(self, context: Context, state) -> None:
+        """The stuck regulator's event: it sticks (and, held, stops: its rate is cut to zero)."""
+        if self._faults.stuck_mode == "hold":
+            x = self.servo_state(context)
+            x[6 + self._stuck_channel] = 0.0
+            if self.time_step is None:
+                state.get_mutable_continuous_state().SetFromVector(x)
+            else:
+                state.get_mutable_discrete_state().get_mutable_vector(self._servo).SetFromVector(x)
+        state.get_mutable_discrete_state().get_mutable_vector(self._stuck).SetFromVector([1.0])
 
     def _count_clamps(self, context: Context, discrete_state: DiscreteValues) -> None:
         command = self._command.Eval(context)

@@ -2,6 +2,11 @@
 
 Defaults are the paper's and the reference's values. `load_scenario` reports an unknown key, a wrong type
 or an out-of-range value by its full path (e.g. ``scenario.plant.time_step``).
+
+Four sections perturb a flight, all off by default: `disturbances` (a 1-cosine gust and Dryden turbulence
+in the wind), `regulator_faults` (a stuck regulator, servos of another bandwidth), `sensor_noise` (on the
+attitude and rates the controller sees) and `model_error` (mass, centre of mass, inertia and air density of
+the plant against the controller's model).
 """
 
 
@@ -15,15 +20,18 @@ import numpy as np
 from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import SimulatorConfig
 
-from aerobat_drake.config import ConfigError, check_choice, check_length, check_positive, check_range, load_typed
+from aerobat_drake.config import (ConfigError, check_choice, check_length, check_positive, check_range, load_typed,
+                                  validate)
 from aerobat_drake.aero import AeroConfig
 from aerobat_drake.control import ControllerConfig
 from aerobat_drake.control.cycle_mpc import CycleMPCConfig
+from aerobat_drake.disturbances import DisturbanceConfig
 from aerobat_drake.generator import GeneratorConfig
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
 from aerobat_drake.plant import PlantConfig
 from aerobat_drake.reference import ReferenceConfig
-from aerobat_drake.regulators import RegulatorConfig
+from aerobat_drake.regulators import RegulatorConfig, RegulatorFaultConfig
+from aerobat_drake.sensors import SensorNoiseConfig
 from aerobat_drake.trim import TRIM_FILE, TrimConfig
 from aerobat_drake.visualization import VisualizationConfig
 
@@ -68,6 +76,42 @@ class InitialCondition:
             check_range(f"{path}.roll_pitch_yaw[{k}]", angle, -math.pi, math.pi)
 
 
+@dataclasses.dataclass
+class ModelErrorConfig:
+    """How the flown plant differs from the model the controller was built on; none by default.
+
+    The errors apply to the plant and the aerodynamics that `build_diagram` builds (`apply`); the controller
+    keeps its shipped model (the cycle MPC's flap-cycle map, the collocation controller's prediction model),
+    which knows nothing of them. The trimmed initial condition is the nominal robot's.
+    """
+
+    body_mass_offset: float = 0.0
+    """Added to the body's mass, kg (its inertia about its centre of mass is left as it is)."""
+    center_of_mass_offset: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Added to the body's centre of mass in B (`ModelConfig.body_center_of_mass`), m."""
+    inertia_scale: list[float] = dataclasses.field(default_factory=lambda: [1.0, 1.0, 1.0])
+    """Factors of the body's principal moments of inertia about roll, pitch and yaw."""
+    air_density_offset: float = 0.0
+    """Added to the air density of the aerodynamics, kg/m³."""
+
+    def validate(self, path: str) -> None:
+        """(The offsets' results, a positive body mass and air density, are checked by `Scenario.validate`.)"""
+        check_length(f"{path}.center_of_mass_offset", self.center_of_mass_offset, 3)
+        check_length(f"{path}.inertia_scale", self.inertia_scale, 3)
+        for k, factor in enumerate(self.inertia_scale):
+            check_positive(f"{path}.inertia_scale[{k}]", factor)
+
+    def apply(self, plant: PlantConfig, aero: AeroConfig) -> tuple[PlantConfig, AeroConfig]:
+        """Copies of the plant's and the aerodynamics' configs with these errors in them."""
+        model = plant.model
+        model = dataclasses.replace(
+            model, body_mass=model.body_mass + self.body_mass_offset,
+            body_center_of_mass=[float(p + d) for p, d in zip(model.body_center_of_mass, self.center_of_mass_offset)],
+            body_inertia=[float(moment * factor) for moment, factor in zip(model.body_inertia, self.inertia_scale)])
+        return (dataclasses.replace(plant, model=model),
+                dataclasses.replace(aero, air_density=aero.air_density + self.air_density_offset))
+
+
 def reference_at_trim(path: str | Path = TRIM_FILE) -> ReferenceConfig:
     """The paper's roll reference with the pitch held at the mean pitch of the free flight in `path`."""
     return ReferenceConfig(pitch_steps=[[0.0, float(json.loads(Path(path).read_text())["free_flight"]["mean_pitch"])]])
@@ -91,6 +135,15 @@ class Scenario:
     """The trim search (scripts/trim.py) that produces the default initial condition."""
     wind: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
     """Uniform wind velocity in W, m/s."""
+    disturbances: DisturbanceConfig = dataclasses.field(default_factory=DisturbanceConfig)
+    """A 1-cosine gust and Dryden turbulence added to `wind` (none by default)."""
+    regulator_faults: RegulatorFaultConfig = dataclasses.field(default_factory=RegulatorFaultConfig)
+    """A stuck regulator, plant servos of another bandwidth than the controller's model (none by default)."""
+    sensor_noise: SensorNoiseConfig = dataclasses.field(default_factory=SensorNoiseConfig)
+    """Noise and bias on the attitude and rates the controller sees (none by default)."""
+    model_error: ModelErrorConfig = dataclasses.field(default_factory=ModelErrorConfig)
+    """The plant's mass, centre of mass, inertia and air density against the controller's model (exact by
+    default)."""
     control: bool = True
     """Close the loop with a controller (False: the regulators hold `regulator_commands`)."""
     controller_type: str = "cycle_mpc"
@@ -132,6 +185,16 @@ class Scenario:
         lower, upper = self.regulators.stroke_limits()
         for k, length in enumerate(self.initial.regulator_lengths):
             check_range(f"{path}.initial.regulator_lengths[{k}]", length, lower[k], upper[k])
+        plant, aero = self.model_error.apply(self.plant, self.aero)
+        try:
+            validate(plant, f"{path}.plant")
+            validate(aero, f"{path}.aero")
+        except ConfigError as e:
+            raise ConfigError(f"{path}.model_error makes the plant invalid: {e}") from None
+        if self.disturbances.enabled and not self.aerodynamics:
+            raise ConfigError(f"{path}.disturbances needs the aerodynamics ({path}.aerodynamics is false)")
+        if self.sensor_noise.enabled and not self.control:
+            raise ConfigError(f"{path}.sensor_noise needs a controller ({path}.control is false)")
 
 
 def load_scenario(filename: str | Path | None = None, data: str | None = None) -> Scenario:

@@ -1,13 +1,20 @@
 """What the controller measures, read from the plant: the body's attitude and angular velocity, the crank
-angle, and the body's velocity relative to the air (a perfect-state sensor, whatever the body's mount)."""
+angle, and the body's velocity relative to the air (a perfect-state sensor, whatever the body's mount),
+and the seeded noise and bias that a scenario may add to the attitude and rates."""
+
+import dataclasses
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.math import SpatialVelocity
-from pydrake.systems.framework import BasicVector, Context, LeafSystem
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from aerobat_drake.config import check_length, check_nonnegative, check_positive, check_seed
 from aerobat_drake.plant import AerobatPlant
+
+SENSOR_NOISE_STREAM = 2
+"""Mixed into the sensor noise's seed so that its noise is independent of other seeded noise of a flight."""
 
 
 class BodySensor(LeafSystem):
@@ -130,3 +137,68 @@ class CycleMeanFilter(LeafSystem):
         samples = self._samples(context, current)
         discrete_state.get_mutable_vector(self._history).SetFromVector(
             np.concatenate([samples[1:].ravel(), current, [1.0]]))
+
+
+@dataclasses.dataclass
+class SensorNoiseConfig:
+    """Noise and bias on the body state the controller sees (``body_state``: roll, pitch, yaw of R_WB and
+    ω_B); all off by default. The noise is Gaussian, white from one controller sample to the next."""
+
+    attitude_std: float = 0.0
+    """Standard deviation of the noise on each of roll, pitch and yaw, rad."""
+    rate_std: float = 0.0
+    """Standard deviation of the noise on each component of ω_B, rad/s."""
+    attitude_bias: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Constant error of [roll, pitch, yaw], rad."""
+    rate_bias: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Constant error of ω_B, rad/s."""
+    seed: int = 0
+    """Seed of the noise."""
+
+    def validate(self, path: str) -> None:
+        check_nonnegative(f"{path}.attitude_std", self.attitude_std)
+        check_nonnegative(f"{path}.rate_std", self.rate_std)
+        check_length(f"{path}.attitude_bias", self.attitude_bias, 3)
+        check_length(f"{path}.rate_bias", self.rate_bias, 3)
+        check_seed(f"{path}.seed", self.seed)
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.attitude_std > 0 or self.rate_std > 0 or any(self.attitude_bias) or any(self.rate_bias))
+
+
+class SensorNoise(LeafSystem):
+    """Adds the noise and bias of a SensorNoiseConfig to a measured body state.
+
+    Input port ``body_state`` (6: roll, pitch, yaw, rad; ω_B, rad/s), output port ``body_state`` (6, the
+    input plus the error; direct feedthrough). The error is held in discrete state and drawn anew every
+    `period` (s; the controller's sampling period, so that each of its samples sees a fresh draw):
+    e[n] = bias + σ·ν[n], with ν[n] standard normal from a generator seeded by (seed, n) alone, so a repeated
+    or resumed flight sees the same noise.
+    """
+
+    def __init__(self, config: SensorNoiseConfig, period: float):
+        super().__init__()
+        config.validate("sensor_noise")
+        check_positive("period", period)
+        self.set_name("sensor_noise")
+        self._period = period
+        self._bias = np.concatenate([config.attitude_bias, config.rate_bias])
+        self._std = np.repeat([config.attitude_std, config.rate_std], 3)
+        self._seed = config.seed
+        self._input = self.DeclareVectorInputPort("body_state", 6)
+        self._error = self.DeclareDiscreteState(self.error(0))
+        self.DeclareVectorOutputPort("body_state", 6, self._calc_output,
+                                     {self._input.ticket(), self.discrete_state_ticket(self._error)})
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+    def error(self, n: int) -> np.ndarray:
+        """e[n], the error added from t = n·period (rad, rad/s)."""
+        return self._bias + self._std * np.random.default_rng([self._seed, SENSOR_NOISE_STREAM, n]).standard_normal(6)
+
+    def _calc_output(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._input.Eval(context) + context.get_discrete_state(self._error).get_value())
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        n = round(context.get_time() / self._period)
+        discrete_state.get_mutable_vector(self._error).SetFromVector(self.error(n + 1))
