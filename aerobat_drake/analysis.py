@@ -1,11 +1,13 @@
-"""Metrics and histories computed from a run's logs (SI units and radians; `*_deg` names are degrees)."""
+"""Metrics and histories computed from a run's logs (SI units and radians; `*_deg` names are degrees), and
+the paper's flight criteria on those metrics."""
 
 import dataclasses
+import typing
 
 import numpy as np
 from pydrake.math import RollPitchYaw
 
-from aerobat_drake.diagram import AerobatDiagram
+from aerobat_drake.diagram import AerobatDiagram, RunResult
 from aerobat_drake.model_file import SIDES
 
 
@@ -127,6 +129,8 @@ def banking_turn_metrics(handles: AerobatDiagram, logs: dict, wall_time: float, 
         "duration_s": float(t[-1]),
         "roll_rms_error_deg": float(np.degrees(np.sqrt(np.mean(roll_error**2)))) if roll_error.size else None,
         "roll_max_abs_error_deg": float(np.degrees(np.max(np.abs(roll_error)))) if roll_error.size else None,
+        "max_abs_roll_deg": float(np.degrees(np.max(np.abs(roll)))),
+        "max_abs_pitch_deg": float(np.degrees(np.max(np.abs(pitch)))),
         "pitch_mean_deg": float(np.degrees(np.mean(pitch))),
         "pitch_osc_amplitude_deg": float(np.degrees(np.mean(amplitudes))) if amplitudes else None,
         "yaw_change_deg": float(np.degrees(yaw[-1] - yaw[0])),
@@ -138,3 +142,78 @@ def banking_turn_metrics(handles: AerobatDiagram, logs: dict, wall_time: float, 
         "wall_s": float(wall_time),
         "realtime_factor": float(t[-1] / wall_time),
     }
+
+
+def run_metrics(handles: AerobatDiagram, result: RunResult) -> tuple[dict, dict]:
+    """(logs, metrics) of a finished run: its VectorLogs by logger name and its `banking_turn_metrics`."""
+    context = result.simulator.get_context()
+    logs = {name: logger.FindLog(context) for name, logger in handles.loggers.items()}
+    clamps = handles.regulators.get_clamp_count_output_port().Eval(handles.regulators.GetMyContextFromRoot(context))[0]
+    return logs, banking_turn_metrics(handles, logs, result.wall_time, clamps)
+
+
+@dataclasses.dataclass(frozen=True)
+class Criterion:
+    """One of the paper's flight criteria on a run's metrics (banking_turn_metrics)."""
+
+    description: str
+    """What it asks, with its threshold."""
+    test: typing.Callable[[dict], bool]
+    """Whether the metrics meet it (a metric that is None, e.g. a roll error of a run without controller,
+    does not)."""
+
+
+def _known(*values) -> bool:
+    return all(v is not None for v in values)
+
+
+TUMBLE_LIMIT_DEG = 60.0
+"""|roll| or |pitch| beyond this is a tumble, deg."""
+ROLL_RMS_ERROR_LIMIT_DEG = 3.0
+ROLL_MAX_ERROR_LIMIT_DEG = 8.0
+
+FLIGHT_CRITERIA = {
+    "no_tumble": Criterion(
+        f"no tumble: |roll| and |pitch| < {TUMBLE_LIMIT_DEG:g}° throughout",
+        lambda m: max(m["max_abs_roll_deg"], m["max_abs_pitch_deg"]) < TUMBLE_LIMIT_DEG),
+    "roll_rms_error": Criterion(
+        f"roll RMS error ≤ {ROLL_RMS_ERROR_LIMIT_DEG:g}° over 1.3–3.8 s",
+        lambda m: _known(m["roll_rms_error_deg"]) and m["roll_rms_error_deg"] <= ROLL_RMS_ERROR_LIMIT_DEG),
+    "roll_max_error": Criterion(
+        f"roll error ≤ {ROLL_MAX_ERROR_LIMIT_DEG:g}° throughout 1.3–3.8 s",
+        lambda m: _known(m["roll_max_abs_error_deg"]) and m["roll_max_abs_error_deg"] <= ROLL_MAX_ERROR_LIMIT_DEG),
+    # A positive roll (Drake RollPitchYaw about the forward axis) lowers the right wing: the bank side is the
+    # right, a turn toward it is clockwise seen from above, i.e. a negative change of course and yaw.
+    "turn_towards_bank": Criterion(
+        "course change ≥ 45° towards the bank (negative course and yaw change)",
+        lambda m: _known(m["course_change_deg"]) and -m["course_change_deg"] >= 45 and m["yaw_change_deg"] < 0),
+    "controller_failures": Criterion(
+        "controller failures < 1 % of solves",
+        lambda m: _known(m["mpc"]["failures"]) and m["mpc"]["failures"] < 0.01 * m["mpc"]["solves"]),
+    "loop_closure": Criterion(
+        "loop-closure gap < 1e-4 m", lambda m: m["loop_closure_max_gap_m"] < 1e-4),
+    "pitch_mean": Criterion(
+        "mean pitch within ±3° of the paper's −10° (10° nose up)",
+        lambda m: abs(m["pitch_mean_deg"] - (-10.0)) <= 3),
+    "pitch_swing": Criterion(
+        "per-cycle pitch swing 4–12°",
+        lambda m: _known(m["pitch_osc_amplitude_deg"]) and 4 <= m["pitch_osc_amplitude_deg"] <= 12),
+    "altitude_change": Criterion(
+        "altitude change −0.5…+2.5 m over the flight", lambda m: -0.5 <= m["displacement_m"][2] <= 2.5),
+}
+"""The paper's flight criteria of the banking turn (README, "Results against the paper"), by name."""
+
+ROLL_CRITERIA = ("no_tumble", "roll_rms_error", "roll_max_error")
+"""The criteria of the bank itself: no tumble, the roll tracked within the paper's accuracy."""
+
+
+def flight_criteria(metrics: dict) -> dict[str, bool]:
+    """Whether `metrics` (banking_turn_metrics) meet each of FLIGHT_CRITERIA, by name."""
+    return {name: bool(criterion.test(metrics)) for name, criterion in FLIGHT_CRITERIA.items()}
+
+
+def meets_roll_criteria(metrics: dict) -> bool:
+    """Whether `metrics` meet every one of ROLL_CRITERIA: no tumble, roll RMS error ≤ 3° and max ≤ 8° over
+    1.3–3.8 s."""
+    criteria = flight_criteria(metrics)
+    return all(criteria[name] for name in ROLL_CRITERIA)

@@ -143,6 +143,18 @@ def _yaml_problem(error) -> str:
     return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
 
 
+def parse_yaml(text: str, where: str = ""):
+    """The YAML document in `text` as plain data; `where` (e.g. " in campaign.yaml") ends the error message.
+
+    Raises:
+        ConfigError: the YAML does not parse, with the problem and its line and column.
+    """
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"the YAML{where} does not parse: {_yaml_problem(e)}") from e
+
+
 def load_typed(schema, *, filename: str | Path | None = None, data: str | None = None, path: str = "scenario"):
     """Loads a config dataclass from a YAML file or string, then validates it.
 
@@ -153,10 +165,7 @@ def load_typed(schema, *, filename: str | Path | None = None, data: str | None =
         raise ValueError("give exactly one of filename and data")
     text = Path(filename).read_text() if filename is not None else data
     where = f" in {filename}" if filename is not None else ""
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ConfigError(f"the YAML{where} does not parse: {_yaml_problem(e)}") from e
+    raw = parse_yaml(text, where)
     try:
         _check_yaml_against_schema(raw, schema, path)
     except ConfigError as e:

@@ -153,11 +153,12 @@ def _stationary_lfilter_state(b: np.ndarray, a: np.ndarray, variance: float, rng
 def dryden_turbulence(config: TurbulenceConfig, sample_period: float, samples: int) -> np.ndarray:
     """(samples, 3) Dryden turbulence [u, v, w] along x_W, y_W, z_W (m/s) at t = 0, h, 2h, … for the sample
     period h (s): each filter's zero-order-hold discretisation driven by white noise of variance π/h from
-    the config's seed, started in its stationary distribution (module docstring)."""
-    rng = np.random.default_rng([config.seed, TURBULENCE_STREAM])
+    the config's seed, started in its stationary distribution (module docstring). Each component has its
+    own random stream, so a longer run begins with the same turbulence as a shorter one."""
     variance = math.pi / sample_period
     turbulence = np.zeros((samples, 3))
     for k, (numerator, denominator) in enumerate(config.transfer_functions()):
+        rng = np.random.default_rng([config.seed, TURBULENCE_STREAM, k])
         b, a, _ = scipy.signal.cont2discrete((numerator, denominator), sample_period, method="zoh")
         b = np.ravel(b)  # as long as a (a leading zero: the filters are strictly proper)
         state = _stationary_lfilter_state(b, a, variance, rng)

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
 
-from aerobat_drake.analysis import banking_turn_metrics, body_history, wing_angle_history
+from aerobat_drake.analysis import body_history, run_metrics, wing_angle_history
 from aerobat_drake.cli import command
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.io import write_json_atomically, write_npz_atomically
@@ -50,11 +50,7 @@ def main(argv=None) -> None:
         scenario.duration = args.duration
     meshcat = None if args.no_replay else Meshcat(MeshcatParams(host="localhost", port=0))
     handles = build_diagram(scenario, meshcat=meshcat)
-    result = simulate(handles, progress=True)
-    context = result.simulator.get_context()
-    logs = {name: logger.FindLog(context) for name, logger in handles.loggers.items()}
-    clamps = handles.regulators.get_clamp_count_output_port().Eval(handles.regulators.GetMyContextFromRoot(context))[0]
-    metrics = banking_turn_metrics(handles, logs, result.wall_time, clamps)
+    logs, metrics = run_metrics(handles, simulate(handles, progress=True))
     args.out.mkdir(parents=True, exist_ok=True)
     write_json_atomically(args.out / "metrics.json", metrics)
     arrays = {}

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aerobat_drake.analysis import banking_turn_metrics, body_history
+from aerobat_drake.analysis import FLIGHT_CRITERIA, body_history, flight_criteria, run_metrics
 from aerobat_drake.control import STATISTICS
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.flap_cycle import LONGITUDINAL, FlapCycleMap
@@ -18,13 +18,22 @@ from aerobat_drake.trim import TRIM_FILE
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
 
+MET_CRITERIA = ("no_tumble", "roll_rms_error", "roll_max_error", "turn_towards_bank", "controller_failures",
+                "loop_closure")
+"""The paper's criteria (analysis.FLIGHT_CRITERIA) that the free flight meets."""
+MISSED_CRITERIA = ("pitch_mean", "pitch_swing", "altitude_change")
+"""Those it misses (README, "Does it fly?")."""
+
+
 def run(scenario):
     handles = build_diagram(scenario)
-    result = simulate(handles)
-    context = result.simulator.get_context()
-    logs = {name: logger.FindLog(context) for name, logger in handles.loggers.items()}
-    clamps = handles.regulators.get_clamp_count_output_port().Eval(handles.regulators.GetMyContextFromRoot(context))[0]
-    return handles, logs, banking_turn_metrics(handles, logs, result.wall_time, clamps)
+    logs, metrics = run_metrics(handles, simulate(handles))
+    return handles, logs, metrics
+
+
+def assert_meets(metrics, names):
+    criteria = flight_criteria(metrics)
+    assert all(criteria[name] for name in names), {FLIGHT_CRITERIA[name].description: criteria[name] for name in names}
 
 
 def test_the_trimmed_start_is_a_periodic_flight_of_the_full_model():
@@ -81,6 +90,10 @@ def test_collocation_controller_runs_at_200_hz_and_acts():
     assert np.max(np.abs(commands - np.asarray(scenario.initial.regulator_lengths))) > 1e-4
 
 
+def test_every_flight_criterion_is_asserted_met_or_missed():
+    assert sorted(MET_CRITERIA + MISSED_CRITERIA) == sorted(FLIGHT_CRITERIA)
+
+
 @pytest.fixture(scope="module")
 def full_run():
     return run(load_scenario())
@@ -89,17 +102,12 @@ def full_run():
 @pytest.mark.slow
 def test_full_banking_turn_flies_the_bank(full_run):
     """The paper's criteria that this model meets: no tumble, the roll tracked within the paper's accuracy,
-    the turn toward the bank, a working controller and a closed linkage."""
+    the turn toward the bank, a working controller and a closed linkage (analysis.FLIGHT_CRITERIA)."""
     handles, logs, metrics = full_run
     assert metrics["duration_s"] == pytest.approx(5.0, abs=2e-3)
     body = body_history(handles, logs["plant_state"].data())
-    assert np.all(np.abs(np.degrees(body.roll_pitch_yaw[:, :2])) < 60.0)
-    assert metrics["roll_rms_error_deg"] <= 3 and metrics["roll_max_abs_error_deg"] <= 8
-    # A positive roll (Drake RollPitchYaw about the forward axis) lowers the right wing: the bank side is
-    # the right, a turn toward it is clockwise seen from above, i.e. a negative change of course and yaw.
-    assert -metrics["course_change_deg"] >= 45 and metrics["yaw_change_deg"] < 0
-    assert metrics["mpc"]["failures"] < 0.01 * metrics["mpc"]["solves"]
-    assert metrics["loop_closure_max_gap_m"] < 1e-4
+    assert metrics["max_abs_roll_deg"] == pytest.approx(np.degrees(np.max(np.abs(body.roll_pitch_yaw[:, 0]))))
+    assert_meets(metrics, MET_CRITERIA)
 
 
 @pytest.mark.slow
@@ -109,9 +117,7 @@ def test_full_banking_turn_flies_the_bank(full_run):
     "swings the pitch by 2.5°, not 4–12° (README, 'Does it fly?')"))
 def test_full_banking_turn_meets_the_papers_pitch_and_altitude(full_run):
     _, _, metrics = full_run
-    assert abs(metrics["pitch_mean_deg"] - (-10.0)) <= 3
-    assert 4 <= metrics["pitch_osc_amplitude_deg"] <= 12
-    assert -0.5 <= metrics["displacement_m"][2] <= 2.5
+    assert_meets(metrics, MISSED_CRITERIA)
 
 
 @pytest.fixture(scope="module")
@@ -125,9 +131,7 @@ def test_roll_stand_tracks_the_bank_with_an_asymmetric_gait(roll_stand_run):
     """On the roll test stand (pitch held, in the trim's stream) the controller tracks the 15° roll step
     within the paper's accuracy, with a symmetric gait before the bank and an asymmetric one during it."""
     handles, logs, metrics = roll_stand_run
-    assert metrics["roll_rms_error_deg"] <= 3.0
-    assert metrics["roll_max_abs_error_deg"] <= 8.0
-    assert metrics["mpc"]["failures"] < 0.01 * metrics["mpc"]["solves"]
+    assert_meets(metrics, ("roll_rms_error", "roll_max_error", "controller_failures"))
     t = logs["regulator_state"].sample_times()
     lengths = logs["regulator_state"].data().T[:, :6]
     before, during = t < 1.0, (t >= 1.3) & (t < 2.0)
@@ -173,8 +177,5 @@ def test_two_axis_stand_tracks_the_bank_and_holds_the_pitch():
     cycle MPC on the stand's own map) the paper's roll reference is tracked within the paper's accuracy
     while the pitch stays within ±3° of −10°, with no departure."""
     handles, logs, metrics = run(load_scenario(SCENARIOS / "two_axis_gimbal.yaml"))
-    assert metrics["roll_rms_error_deg"] <= 3 and metrics["roll_max_abs_error_deg"] <= 8
-    assert abs(metrics["pitch_mean_deg"] - (-10.0)) <= 3
-    angles = np.degrees(body_history(handles, logs["plant_state"].data()).roll_pitch_yaw[:, :2])
-    assert np.all(np.abs(angles) < 60.0)
+    assert_meets(metrics, ("no_tumble", "roll_rms_error", "roll_max_error", "pitch_mean"))
     assert metrics["mpc"]["failures"] == 0

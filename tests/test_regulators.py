@@ -1,5 +1,5 @@
-"""The regulator servos: second-order response, stroke clamping with a count, the rate limit, and the plant's
-prismatic joints following them."""
+"""The regulator servos: second-order response, stroke clamping with a count, the rate limit, the plant's
+prismatic joints following them, and the servo faults (a bandwidth of its own, a stuck regulator)."""
 
 import math
 
@@ -12,7 +12,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
 from aerobat_drake.plant import PlantConfig
-from aerobat_drake.regulators import RegulatorActuators, RegulatorConfig
+from aerobat_drake.regulators import RegulatorActuators, RegulatorConfig, RegulatorFaultConfig
 from aerobat_drake.scenario import InitialCondition, Scenario
 
 NOMINAL = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)
@@ -23,9 +23,9 @@ def critically_damped_step(t, start, target, wn):
     return target - (target - start) * (1 + wn * t) * np.exp(-wn * t)
 
 
-def run_regulators(command, duration=0.1, config=RegulatorConfig()):
+def run_regulators(command, duration=0.1, config=RegulatorConfig(), faults=RegulatorFaultConfig()):
     builder = DiagramBuilder()
-    regulators = builder.AddSystem(RegulatorActuators(config))
+    regulators = builder.AddSystem(RegulatorActuators(config, faults=faults))
     source = builder.AddSystem(ConstantVectorSource(np.asarray(command, dtype=float)))
     builder.Connect(source.get_output_port(), regulators.get_commanded_lengths_input_port())
     logger = LogVectorOutput(regulators.get_state_output_port(), builder, 1e-3)
@@ -47,6 +47,36 @@ def test_step_follows_the_analytic_second_order_response():
     expected = critically_damped_step(t[:, None], NOMINAL, command, 100.0)
     np.testing.assert_allclose(x[:, :6], expected, atol=1e-9)
     assert clamps == 0
+
+
+def test_a_servo_of_another_bandwidth_follows_its_own_second_order_response():
+    natural_frequencies = [100.0, 40.0, 100.0, 100.0, 100.0, 150.0]
+    command = NOMINAL + np.array([2e-3, -1e-3, 0.5e-3, -0.5e-3, 3e-3, 1e-3])
+    t, x, _ = run_regulators(command, faults=RegulatorFaultConfig(natural_frequencies=natural_frequencies))
+    expected = critically_damped_step(t[:, None], NOMINAL, command, np.array(natural_frequencies))
+    np.testing.assert_allclose(x[:, :6], expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["hold", "max"])
+def test_a_stuck_regulator_holds_or_runs_to_its_stroke_end_whatever_its_command(mode):
+    """Right L5b, stepped down by 1 mm at t = 0, sticks at 20 ms: held, it stays at its length then (rate
+    zero); run to its maximum, its servo takes it there from its state then; the others follow their steps."""
+    wn, stuck_time = 100.0, 0.02
+    command = NOMINAL + np.array([2e-3, -1e-3, 0.5e-3, -0.5e-3, 3e-3, -1e-3])
+    faults = RegulatorFaultConfig(stuck_regulator="right_l5b", stuck_time=stuck_time, stuck_mode=mode)
+    t, x, _ = run_regulators(command, faults=faults)
+    np.testing.assert_allclose(x[:, :5], critically_damped_step(t[:, None], NOMINAL[:5], command[:5], wn), atol=1e-9)
+    before, after = t <= stuck_time, t > stuck_time + 1e-9
+    np.testing.assert_allclose(x[before, 5], critically_damped_step(t[before], NOMINAL[5], command[5], wn), atol=1e-9)
+    length = critically_damped_step(stuck_time, NOMINAL[5], command[5], wn)  # the state at the stuck time
+    rate = (command[5] - NOMINAL[5]) * wn**2 * stuck_time * math.exp(-wn * stuck_time)
+    if mode == "hold":
+        np.testing.assert_allclose(x[after, 5], length, atol=1e-9)
+        np.testing.assert_array_equal(x[after, 11], 0.0)
+    else:  # the critically damped response from (length, rate) to the stroke end
+        end, tau = REGULATOR_STROKES[2].maximum, t[after] - stuck_time
+        expected = end + ((length - end) + (rate + wn * (length - end)) * tau) * np.exp(-wn * tau)
+        np.testing.assert_allclose(x[after, 5], expected, atol=1e-9)
 
 
 def test_paper_state_matrices_match_the_servo():
