@@ -308,3 +308,40 @@ def plot_frontal_snapshots(times: np.ndarray, strip_bound_vortex_W: np.ndarray, 
     if path is not None:
         save_figure(figure, path)
     return figure
+
+
+def plot_roll_error_against_gust(amplitudes, roll_rms_errors_deg, limit_deg: float,
+                                 path: str | Path | None = None) -> Figure:
+    """A campaign's roll RMS error over 1.3–3.8 s (deg) of each flight against its gust's amplitude (m/s),
+    with the mean per amplitude and the criterion's limit (`limit_deg`)."""
+    amplitudes, errors = np.asarray(amplitudes, dtype=float), np.asarray(roll_rms_errors_deg, dtype=float)
+    figure = _new_figure(6, 4)
+    ax = figure.add_subplot()
+    ax.plot(amplitudes, errors, "o", alpha=0.5, label="flights")
+    levels = np.unique(amplitudes)
+    ax.plot(levels, [errors[amplitudes == a].mean() for a in levels], "-", color="k", label="mean")
+    ax.axhline(limit_deg, color="r", linestyle="--", label=f"criterion: RMS ≤ {limit_deg:g}°")
+    ax.set_xlabel("gust amplitude, m/s")
+    ax.set_ylabel("roll RMS error, 1.3–3.8 s, deg")
+    ax.legend()
+    if path is not None:
+        save_figure(figure, path)
+    return figure
+
+
+def plot_success_per_variation(labels, shares, counts, path: str | Path | None = None) -> Figure:
+    """Per variation of a campaign (e.g. per fault), the share of its finished flights (`counts`) that meet
+    the paper's roll criteria (a share of None: no flight finished)."""
+    figure = _new_figure(7, 1.2 + 0.35 * len(labels))
+    ax = figure.add_subplot()
+    positions = np.arange(len(labels))
+    ax.barh(positions, [100 * (s or 0.0) for s in shares], color="tab:green")
+    for y, share, count in zip(positions, shares, counts):
+        ax.text(1, y, f"{'—' if share is None else f'{100 * share:.0f} %'} of {count}", va="center")
+    ax.set_yticks(positions, labels)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 100)
+    ax.set_xlabel("flights that meet the roll criteria, %")
+    if path is not None:
+        save_figure(figure, path)
+    return figure

@@ -11,7 +11,7 @@ import pytest
 
 from aerobat_drake.cli import BAD_INPUT_STATUS, command
 from aerobat_drake.config import ConfigError
-from aerobat_drake_scripts import banking_turn, flap, identify_prediction_model, trim
+from aerobat_drake_scripts import banking_turn, campaign, flap, identify_prediction_model, trim
 
 SCENARIO_SCRIPTS = {"aerobat-banking-turn": banking_turn, "aerobat-flap": flap, "aerobat-trim": trim}
 
@@ -21,6 +21,30 @@ BAD_SCENARIOS = {  # file text, what the message must name
     "out of range": ("generator: {frequency: -10.0}\n", "scenario.generator.frequency = -10.0 is invalid"),
     "nested out of range": ("regulators: {l3b_stroke: [0.02, 0.006]}\n", "scenario.regulators.l3b_stroke"),
     "not YAML": ("plant: {time_step: [1.0e-4\n", "does not parse: expected ',' or ']'"),
+}
+
+BAD_CAMPAIGNS = {  # file text (the base scenario beside it), what the message must name
+    "unknown key": ("seed: 3\n", "campaign.seed is not a known field"),
+    "unknown scenario field": ("variations: {grid: {disturbances.gust.amplitud: [0.5]}}\n",
+                               "campaign.variations.grid.disturbances.gust.amplitud[0]: "
+                               "scenario.disturbances.gust.amplitud is not a known field"),
+    "out of range": ("variations: {grid: {disturbances.gust.amplitude: [0.5, -1.0]}}\n",
+                     "campaign.variations.grid.disturbances.gust.amplitude[1]: "
+                     "scenario.disturbances.gust.amplitude = -1.0 is invalid"),
+    "bad choice in a case": ("variations: {cases: [{}, {regulator_faults.stuck_regulator: left_l9}]}\n",
+                             "campaign.variations.cases[1]: scenario.regulator_faults.stuck_regulator = 'left_l9' "
+                             "is invalid: must be one of"),
+    "wrong type": ("duration: short\n", "campaign.duration: scenario.duration = 'short' is invalid: must be a number"),
+    "empty interval": ("variations: {random: {samples: 3, fields: {disturbances.gust.start: {uniform: [2.0, 1.0]}}}}\n",
+                       "campaign.variations.random.fields.disturbances.gust.start.uniform = [2.0, 1.0] is invalid"),
+    "no samples": ("variations: {random: {samples: 0, fields: {disturbances.gust.start: {uniform: [1.0, 2.0]}}}}\n",
+                   "campaign.variations.random.samples = 0 is invalid: must be an integer >= 1"),
+    "bad seeds": ("seeds: [1, 1]\n", "campaign.seeds = [1, 1] is invalid"),
+    "set twice": ("seeds: 2\nvariations: {grid: {sensor_noise.seed: [4]}}\n",
+                  "campaign.seeds and campaign.variations.grid both set sensor_noise.seed"),
+    "missing base": ("base_scenario: nowhere.yaml\n", "campaign.base_scenario = 'nowhere.yaml' is invalid"),
+    "bad base": ("base_scenario: base.yaml\n", "campaign.base_scenario: scenario.duration = -1.0 is invalid"),
+    "not YAML": ("variations: {grid: [\n", "does not parse"),
 }
 
 BAD_TRIMS = {
@@ -58,6 +82,19 @@ def test_a_bad_scenario_file_gives_one_line_naming_the_field_and_status_2(progra
     line = single_error_line(capsys)
     assert expected in line and str(scenario) in line
     assert not out.exists()  # it stopped before running anything
+
+
+@pytest.mark.parametrize("case", BAD_CAMPAIGNS)
+def test_a_bad_campaign_file_gives_one_line_naming_the_field_before_any_flight(case, tmp_path, capsys):
+    text, expected = BAD_CAMPAIGNS[case]
+    (tmp_path / "base.yaml").write_text("duration: -1.0\n")
+    path = tmp_path / "bad_campaign.yaml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    assert run_main(campaign.main, ["--campaign", str(path), "--out", str(out)]) == 2
+    line = single_error_line(capsys)
+    assert expected in line and str(path) in line
+    assert not out.exists()  # no flight started
 
 
 @pytest.mark.parametrize("program", SCENARIO_SCRIPTS)
