@@ -61,15 +61,15 @@ import traceback
 from pathlib import Path
 
 import numpy as np
+import yaml
 from distributed import Client, LocalCluster, as_completed
 from pydrake.common.yaml import yaml_dump_typed
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
-import yaml
 
 from aerobat_drake.analysis import (FLIGHT_CRITERIA, ROLL_CRITERIA, ROLL_RMS_ERROR_LIMIT_DEG, flight_criteria,
                                     meets_roll_criteria, run_metrics)
-from aerobat_drake.config import ConfigError, check_interval, parse_yaml
+from aerobat_drake.config import ConfigError, check_interval, check_seed, parse_yaml
 from aerobat_drake.diagram import SimulationDiverged, build_diagram, simulate
 from aerobat_drake.disturbances import GustConfig, TurbulenceConfig
 from aerobat_drake.io import write_json_atomically, write_with
@@ -106,6 +106,8 @@ class Flight:
 
 @dataclasses.dataclass(frozen=True)
 class Campaign:
+    """A loaded campaign: its file and its flights, each validated."""
+
     path: Path
     flights: list[Flight]
 
@@ -127,6 +129,13 @@ class _CampaignFile:
 
     def invalid(self, field: str, value, allowed: str) -> ConfigError:
         return self.error(f"{field} = {value!r} is invalid: {allowed}")
+
+    def check(self, check, field: str, *values) -> None:
+        """Runs one of config's `check_*` helpers on the campaign `field`."""
+        try:
+            check(field, *values)
+        except ConfigError as e:
+            raise self.error(str(e)) from None
 
     def _mapping(self, field: str, value, known=None) -> dict:
         if not isinstance(value, dict):
@@ -192,8 +201,7 @@ class _CampaignFile:
         samples, seed = random.get("samples"), random.get("seed", 0)
         if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
             raise self.invalid("campaign.variations.random.samples", samples, "must be an integer >= 1")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise self.invalid("campaign.variations.random.seed", seed, "must be an integer >= 0")
+        self.check(check_seed, "campaign.variations.random.seed", seed)
         fields = self._mapping("campaign.variations.random.fields", random.get("fields"))
         if not fields:
             raise self.invalid("campaign.variations.random.fields", fields, "must name at least one field")
@@ -207,10 +215,7 @@ class _CampaignFile:
                 if not (isinstance(bounds, list) and len(bounds) == 2
                         and all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in bounds)):
                     raise self.invalid(f"{field}.uniform", bounds, "must be [min, max]")
-                try:
-                    check_interval(f"{field}.uniform", *bounds)
-                except ConfigError as e:
-                    raise self.error(str(e)) from None
+                self.check(check_interval, f"{field}.uniform", *bounds)
                 options = bounds
             else:
                 options = spec["choice"]

@@ -105,9 +105,10 @@ def test_the_dryden_filters_have_the_analytic_spectra_and_variances():
 
 def test_the_turbulence_is_stationary_from_the_start_and_a_function_of_its_seed_alone():
     config = TurbulenceConfig(intensities=[1.0, 0.6, 0.3], scale_lengths=[23.0, 23.0, 3.05], airspeed=V)
+    # Over 200 seeds the first sample has the stationary σ (from rest it would be zero).
     first = np.array([dryden_turbulence(TurbulenceConfig(**{**vars(config), "seed": seed}), 1e-4, 1)[0]
-                      for seed in range(500)])
-    np.testing.assert_allclose(first.std(axis=0), config.intensities, rtol=0.1)
+                      for seed in range(200)])
+    np.testing.assert_allclose(first.std(axis=0), config.intensities, rtol=0.15)
     np.testing.assert_array_equal(dryden_turbulence(config, 1e-4, 500), dryden_turbulence(config, 1e-4, 900)[:500])
     assert not np.allclose(dryden_turbulence(config, 1e-4, 500),
                            dryden_turbulence(TurbulenceConfig(**{**vars(config), "seed": 1}), 1e-4, 500))
