@@ -38,13 +38,13 @@ def main(argv=None) -> None:
     campaign = load_campaign(args.campaign)
     done = sum(flight_file(args.out, flight).exists() for flight in campaign.flights)
     print(f"{args.campaign}: {len(campaign.flights)} flights, {done} already in {args.out}", file=sys.stderr)
-    with campaign_client(args.scheduler, args.workers) as client:
-        try:
+    try:
+        with campaign_client(args.scheduler, args.workers) as client:
             summary = run_campaign(campaign, args.out, client)
-        except KeyboardInterrupt:
-            print(f"interrupted: the finished flights are in {args.out}/flights; run the same command again to "
-                  "resume", file=sys.stderr)
-            raise SystemExit(130) from None
+    except KeyboardInterrupt:  # the cluster is closed on the way out
+        print(f"interrupted: the finished flights are in {args.out}/flights; run the same command again to "
+              "resume", file=sys.stderr)
+        raise SystemExit(130) from None
     print((args.out / "summary.md").read_text())
     print(f"wrote {args.out}/ ({summary['finished']} of {summary['flights']} flights)")
 
