@@ -23,9 +23,9 @@ def critically_damped_step(t, start, target, wn):
     return target - (target - start) * (1 + wn * t) * np.exp(-wn * t)
 
 
-def run_regulators(command, duration=0.1, config=RegulatorConfig(), faults=RegulatorFaultConfig()):
+def run_regulators(command, duration=0.1, config=RegulatorConfig(), faults=RegulatorFaultConfig(), time_step=None):
     builder = DiagramBuilder()
-    regulators = builder.AddSystem(RegulatorActuators(config, faults=faults))
+    regulators = builder.AddSystem(RegulatorActuators(config, time_step=time_step, faults=faults))
     source = builder.AddSystem(ConstantVectorSource(np.asarray(command, dtype=float)))
     builder.Connect(source.get_output_port(), regulators.get_commanded_lengths_input_port())
     logger = LogVectorOutput(regulators.get_state_output_port(), builder, 1e-3)
@@ -49,22 +49,28 @@ def test_step_follows_the_analytic_second_order_response():
     assert clamps == 0
 
 
-def test_a_servo_of_another_bandwidth_follows_its_own_second_order_response():
+SERVO_STEPS = {"continuous": None, "plant_step": 1e-4}
+
+
+@pytest.mark.parametrize("integration", SERVO_STEPS)
+def test_a_servo_of_another_bandwidth_follows_its_own_second_order_response(integration):
     natural_frequencies = [100.0, 40.0, 100.0, 100.0, 100.0, 150.0]
     command = NOMINAL + np.array([2e-3, -1e-3, 0.5e-3, -0.5e-3, 3e-3, 1e-3])
-    t, x, _ = run_regulators(command, faults=RegulatorFaultConfig(natural_frequencies=natural_frequencies))
+    t, x, _ = run_regulators(command, faults=RegulatorFaultConfig(natural_frequencies=natural_frequencies),
+                             time_step=SERVO_STEPS[integration])
     expected = critically_damped_step(t[:, None], NOMINAL, command, np.array(natural_frequencies))
     np.testing.assert_allclose(x[:, :6], expected, atol=1e-9)
 
 
+@pytest.mark.parametrize("integration", SERVO_STEPS)
 @pytest.mark.parametrize("mode", ["hold", "max"])
-def test_a_stuck_regulator_holds_or_runs_to_its_stroke_end_whatever_its_command(mode):
+def test_a_stuck_regulator_holds_or_runs_to_its_stroke_end_whatever_its_command(mode, integration):
     """Right L5b, stepped down by 1 mm at t = 0, sticks at 20 ms: held, it stays at its length then (rate
     zero); run to its maximum, its servo takes it there from its state then; the others follow their steps."""
     wn, stuck_time = 100.0, 0.02
     command = NOMINAL + np.array([2e-3, -1e-3, 0.5e-3, -0.5e-3, 3e-3, -1e-3])
     faults = RegulatorFaultConfig(stuck_regulator="right_l5b", stuck_time=stuck_time, stuck_mode=mode)
-    t, x, _ = run_regulators(command, faults=faults)
+    t, x, _ = run_regulators(command, faults=faults, time_step=SERVO_STEPS[integration])
     np.testing.assert_allclose(x[:, :5], critically_damped_step(t[:, None], NOMINAL[:5], command[:5], wn), atol=1e-9)
     before, after = t <= stuck_time, t > stuck_time + 1e-9
     np.testing.assert_allclose(x[before, 5], critically_damped_step(t[before], NOMINAL[5], command[5], wn), atol=1e-9)
