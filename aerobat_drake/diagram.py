@@ -100,8 +100,8 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Aerobat
                                  planform=scenario.plant.model.planform)
         aero.set_name("aero")
         if scenario.disturbances.enabled:
-            # Sampled at the plant's step (its output is its discrete state): the aerodynamics' kinematics
-            # then go stale once per plant step, as they do anyway, not at every integrator stage.
+            # Sampled at the plant's step (its output is its discrete state): the aerodynamics' airflow, cached
+            # on the wind, then goes stale once per plant step, as it does anyway, not with time alone.
             wind = builder.AddSystem(WindSource(scenario.wind, scenario.disturbances, scenario.plant.time_step,
                                                 scenario.duration))
             builder.Connect(wind.get_output_port(), aero.get_wind_velocity_input_port())

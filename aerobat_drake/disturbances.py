@@ -25,8 +25,9 @@ noise of variance π/h (the discrete equivalent of white noise of one-sided PSD 
 its stationary distribution; so the turbulence is stationary from t = 0 and is a function of the seed alone
 (a repeated or resumed flight sees the same air).
 
-`WindSource` outputs the sum from its discrete state, sampled at the plant's step: its output depends on no
-time-varying input, so Σ_Aero's kinematics cache stays valid between plant steps.
+`WindSource` outputs the sum from its discrete state, sampled at the plant's step: it changes only when the
+plant steps, never with time alone, so Σ_Aero's airflow (cached on its wind input) is recomputed no more
+often than with a constant wind.
 """
 
 import dataclasses
