@@ -212,7 +212,8 @@ class RegulatorActuators(LeafSystem):
             # [Φ Ψ] from the exponential of [[S, I], [0, 0]]·h
             exponential = scipy.linalg.expm(np.block([[self._servo_matrix, np.eye(12)],
                                                       [np.zeros((12, 24))]]) * time_step)
-            self._step_matrix, self._forcing_matrix = exponential[:12, :12], exponential[:12, 12:]
+            self._step_matrix, self._forcing_matrix = (np.ascontiguousarray(block) for block in
+                                                        (exponential[:12, :12], exponential[:12, 12:]))
             self._servo = self.DeclareDiscreteState(initial)
             self.DeclarePeriodicDiscreteUpdateEvent(time_step, 0.0, self._step_servos)
             servo_ticket = self.discrete_state_ticket(self._servo)
