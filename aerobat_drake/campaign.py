@@ -1,41 +1,9 @@
 """Robustness campaigns: many flights of one base scenario under variations, run on a Dask cluster.
 
-A campaign file (YAML; every entry optional):
-
-    base_scenario: ../scenarios/banking_turn.yaml  # a scenario file (relative to this file), or a mapping of
-                                                   # scenario fields; default: the code's defaults
-    duration: 4.0                                  # every flight's scenario.duration, s
-    variations:                                    # the flights are the product of these three
-      cases:                                       #   a list of sets of overrides
-        - {regulator_faults.stuck_regulator: left_l3b}
-        - {regulator_faults.stuck_regulator: left_l3b, regulator_faults.stuck_mode: max}
-      grid:                                        #   every combination of the listed values
-        disturbances.gust.amplitude: [0.0, 0.5, 1.0]
-      random:                                      #   N samples drawn with a seed, the same N for every
-        samples: 10                                #   case and grid point
-        seed: 0
-        fields:
-          disturbances.gust.start: {uniform: [1.3, 3.5]}
-          regulator_faults.stuck_mode: {choice: [hold, max]}
-    seeds: 5                                       # each flight once per seed (a count N: 0 … N−1, or a
-                                                   # list), which sets every field of SEED_FIELDS
-
-An override names a scenario field by its dotted path and replaces the base's value there (a mapping is
-merged into the base's mapping). A case with a grid point is one *variation*; its random samples and
-seeds are repeats of it, and the summary gives, per variation, the share of its flights that meet the
-paper's roll criteria (`analysis.meets_roll_criteria`: no tumble, roll RMS error ≤ 3° and max ≤ 8° over
-1.3–3.8 s).
-
-`load_campaign` builds and validates every flight's scenario before any flight runs, so a bad campaign
-file fails at once with the campaign field named. Each flight's id is a hash of its whole scenario, so a
-finished flight is recognised whatever campaign file asks for it again. The settings of a perturbation
-that is off (a gust of amplitude zero, noise of zero intensity, no stuck regulator) are reset to their
-defaults first, so that flights that differ only there are one flight: a zero-amplitude gust at ten
-random start times is flown once.
-
-`run_campaign` runs the flights whose results are not yet on disk, each in a worker (`fly`: one scenario
-in, its metrics or its error out), and writes into the campaign's folder, each flight the moment it
-finishes (atomically, on the client's side, so workers need not share its file system):
+The campaign file and its flights are campaign_file.py's (`load_campaign`). `run_campaign` runs the
+flights whose results are not yet on disk, each in a worker (`fly`: one scenario in, its metrics or its
+error out), and writes into the campaign's folder, each flight the moment it finishes (atomically, on the
+client's side, so workers need not share its file system):
 
     flights/<id>.json   its variation, overrides and disturbances, scenario, status ("ok", "error" or
                         "diverged"), metrics, criteria and success, or its error and traceback
@@ -49,11 +17,7 @@ A flight that fails or diverges is recorded with its error and the campaign goes
 """
 
 import contextlib
-import copy
 import csv
-import dataclasses
-import hashlib
-import itertools
 import json
 import os
 import sys
@@ -61,265 +25,23 @@ import traceback
 from pathlib import Path
 
 import numpy as np
-import yaml
 from distributed import Client, LocalCluster, as_completed
-from pydrake.common.yaml import yaml_dump_typed
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from aerobat_drake.analysis import (FLIGHT_CRITERIA, ROLL_CRITERIA, ROLL_RMS_ERROR_LIMIT_DEG, flight_criteria,
                                     meets_roll_criteria, run_metrics)
-from aerobat_drake.config import ConfigError, check_interval, check_seed, parse_yaml
+from aerobat_drake.campaign_file import Campaign, Flight
 from aerobat_drake.diagram import SimulationDiverged, build_diagram, simulate
-from aerobat_drake.disturbances import GustConfig, TurbulenceConfig
 from aerobat_drake.io import write_json_atomically, write_with
 from aerobat_drake.plotting import plot_roll_error_against_gust, plot_success_per_variation
-from aerobat_drake.regulators import RegulatorFaultConfig
-from aerobat_drake.scenario import Scenario, load_scenario
-from aerobat_drake.sensors import SensorNoiseConfig
+from aerobat_drake.scenario import load_scenario
 
-SEED_FIELDS = ("disturbances.turbulence.seed", "sensor_noise.seed")
-"""The scenario's seeded fields, which a campaign's `seeds` set."""
-PERTURBATIONS = ("wind", "disturbances", "regulator_faults", "sensor_noise", "model_error")
-"""The scenario's sections that say what a flight's disturbance was (recorded with every flight)."""
+
 TABLE_METRICS = ("duration_s", "roll_rms_error_deg", "roll_max_abs_error_deg", "max_abs_roll_deg", "max_abs_pitch_deg",
                  "pitch_mean_deg", "pitch_osc_amplitude_deg", "course_change_deg", "regulator_clamps",
                  "loop_closure_max_gap_m", "wall_s")
 """The metrics in flights.csv (with the altitude change and the controller's failures)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Flight:
-    """One flight of a campaign."""
-
-    id: str
-    """A hash of its scenario."""
-    variation: dict
-    """The overrides of its case and grid point (dotted path: value)."""
-    overrides: dict
-    """All its overrides: the variation's, the random draws, the seed fields and the duration."""
-    scenario: str
-    """Its whole scenario as YAML (what a worker flies)."""
-    perturbations: dict
-    """Its PERTURBATIONS sections, as plain data."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Campaign:
-    """A loaded campaign: its file and its flights, each validated."""
-
-    path: Path
-    flights: list[Flight]
-
-
-class _CampaignFile:
-    """Reads and validates one campaign file; every error names the campaign field and the file."""
-
-    FIELDS = ("base_scenario", "duration", "variations", "seeds")
-    VARIATIONS = ("cases", "grid", "random")
-
-    def __init__(self, path: Path):
-        self.path = path
-        raw = parse_yaml(path.read_text(), f" in {path}")
-        self.raw = self._mapping("campaign", {} if raw is None else raw, self.FIELDS)
-        self.base = self._base_scenario()
-
-    def error(self, message: str) -> ConfigError:
-        return ConfigError(f"{message} in {self.path}")
-
-    def invalid(self, field: str, value, allowed: str) -> ConfigError:
-        return self.error(f"{field} = {value!r} is invalid: {allowed}")
-
-    def check(self, check, field: str, *values) -> None:
-        """Runs one of config's `check_*` helpers on the campaign `field`."""
-        try:
-            check(field, *values)
-        except ConfigError as e:
-            raise self.error(str(e)) from None
-
-    def _mapping(self, field: str, value, known=None) -> dict:
-        if not isinstance(value, dict):
-            raise self.invalid(field, value, "must be a mapping")
-        for key in value:
-            if known is not None and key not in known:
-                raise self.error(f"{field}.{key} is not a known field; the fields of {field} are {sorted(known)}")
-        return value
-
-    def _base_scenario(self) -> dict:
-        base = self.raw.get("base_scenario", {})
-        if isinstance(base, str):
-            filename = self.path.parent / base
-            try:
-                load_scenario(filename)
-            except ConfigError as e:
-                raise ConfigError(f"campaign.base_scenario: {e} (the base scenario of {self.path})") from None
-            except FileNotFoundError:
-                raise self.invalid("campaign.base_scenario", base, f"{filename} does not exist") from None
-            base = parse_yaml(filename.read_text()) or {}
-        return copy.deepcopy(self._mapping("campaign.base_scenario", base))
-
-    def scenario(self, field: str, overrides: dict) -> Scenario:
-        """The base scenario with `overrides`; a problem is reported as one of campaign `field`."""
-        data = copy.deepcopy(self.base)
-        try:
-            for path, value in overrides.items():
-                _set_field(data, path, value)
-            return load_scenario(data=yaml.safe_dump(data))
-        except ConfigError as e:
-            raise self.error(f"{field}: {e}") from None
-
-    def duration(self) -> dict:
-        if "duration" not in self.raw:
-            return {}
-        duration = self.raw["duration"]
-        self.scenario("campaign.duration", {"duration": duration})
-        return {"duration": duration}
-
-    def cases(self, variations: dict) -> list[dict]:
-        cases = variations.get("cases", [{}])
-        if not isinstance(cases, list) or not cases:
-            raise self.invalid("campaign.variations.cases", cases, "must be a non-empty list of mappings")
-        for i, case in enumerate(cases):
-            self._mapping(f"campaign.variations.cases[{i}]", case)
-            self.scenario(f"campaign.variations.cases[{i}]", case)
-        return cases
-
-    def grid(self, variations: dict) -> list[dict]:
-        grid = self._mapping("campaign.variations.grid", variations.get("grid", {}))
-        for path, values in grid.items():
-            field = f"campaign.variations.grid.{path}"
-            if not isinstance(values, list) or not values:
-                raise self.invalid(field, values, "must be a non-empty list of values")
-            for j, value in enumerate(values):
-                self.scenario(f"{field}[{j}]", {path: value})
-        return [dict(zip(grid, point)) for point in itertools.product(*grid.values())]
-
-    def random(self, variations: dict) -> list[dict]:
-        if "random" not in variations:
-            return [{}]
-        random = self._mapping("campaign.variations.random", variations["random"], ("samples", "seed", "fields"))
-        samples, seed = random.get("samples"), random.get("seed", 0)
-        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-            raise self.invalid("campaign.variations.random.samples", samples, "must be an integer >= 1")
-        self.check(check_seed, "campaign.variations.random.seed", seed)
-        fields = self._mapping("campaign.variations.random.fields", random.get("fields"))
-        if not fields:
-            raise self.invalid("campaign.variations.random.fields", fields, "must name at least one field")
-        for path, spec in fields.items():
-            field = f"campaign.variations.random.fields.{path}"
-            self._mapping(field, spec, ("uniform", "choice"))
-            if len(spec) != 1:
-                raise self.invalid(field, spec, "must be {uniform: [min, max]} or {choice: [values]}")
-            if "uniform" in spec:
-                bounds = spec["uniform"]
-                if not (isinstance(bounds, list) and len(bounds) == 2
-                        and all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in bounds)):
-                    raise self.invalid(f"{field}.uniform", bounds, "must be [min, max]")
-                self.check(check_interval, f"{field}.uniform", *bounds)
-                options = bounds
-            else:
-                options = spec["choice"]
-                if not isinstance(options, list) or not options:
-                    raise self.invalid(f"{field}.choice", options, "must be a non-empty list of values")
-            for value in options:
-                self.scenario(field, {path: value})
-        rng = np.random.default_rng(seed)
-        draws = []
-        for _ in range(samples):
-            draw = {}
-            for path, spec in fields.items():
-                if "uniform" in spec:
-                    draw[path] = float(rng.uniform(*spec["uniform"]))
-                else:
-                    draw[path] = spec["choice"][int(rng.integers(len(spec["choice"])))]
-            draws.append(draw)
-        return draws
-
-    def seeds(self) -> list[dict]:
-        if "seeds" not in self.raw:
-            return [{}]
-        seeds = self.raw["seeds"]
-        if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
-            seeds = list(range(seeds))
-        elif not (isinstance(seeds, list) and seeds and len(set(seeds)) == len(seeds)
-                  and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
-            raise self.invalid("campaign.seeds", seeds, "must be a count >= 1 or a list of distinct integers >= 0")
-        overrides = [{field: seed for field in SEED_FIELDS} for seed in seeds]
-        for i, override in enumerate(overrides):
-            self.scenario(f"campaign.seeds[{i}]", override)
-        return overrides
-
-    def flights(self) -> list[Flight]:
-        variations = self._mapping("campaign.variations", self.raw.get("variations", {}), self.VARIATIONS)
-        duration, seeds = self.duration(), self.seeds()
-        cases, grid, random = self.cases(variations), self.grid(variations), self.random(variations)
-        sources = {"campaign.duration": [duration], "campaign.variations.cases": cases,
-                   "campaign.variations.grid": grid, "campaign.variations.random": random, "campaign.seeds": seeds}
-        owner = {}
-        for source, overrides in sources.items():
-            for path in dict.fromkeys(path for override in overrides for path in override):
-                if path in owner:
-                    raise self.error(f"{source} and {owner[path]} both set {path}")
-                owner[path] = source
-        flights = {}
-        for case, point, draw, seed in itertools.product(cases, grid, random, seeds):
-            variation = {**case, **point}
-            overrides = {**duration, **variation, **draw, **seed}
-            scenario = _without_settings_of_what_is_off(
-                self.scenario(f"campaign.variations (the flight with {overrides})", overrides))
-            text = yaml_dump_typed(scenario)
-            flight_id = hashlib.sha256(text.encode()).hexdigest()[:16]
-            perturbations = {name: _plain(getattr(scenario, name)) for name in PERTURBATIONS}
-            flights.setdefault(flight_id, Flight(flight_id, variation, overrides, text, perturbations))
-        return list(flights.values())
-
-
-def _without_settings_of_what_is_off(scenario: Scenario) -> Scenario:
-    """The scenario with the settings of its perturbations that are off reset to their defaults."""
-    disturbances = scenario.disturbances
-    if disturbances.gust.amplitude == 0:
-        disturbances.gust = GustConfig()
-    if not disturbances.turbulence.enabled:
-        disturbances.turbulence = TurbulenceConfig()
-    noise = scenario.sensor_noise
-    if not noise.enabled:
-        scenario.sensor_noise = SensorNoiseConfig()
-    elif noise.attitude_std == noise.rate_std == 0:
-        noise.seed = 0  # a bias alone: no noise to seed
-    if not scenario.regulator_faults.stuck_regulator:
-        scenario.regulator_faults = RegulatorFaultConfig(natural_frequencies=scenario.regulator_faults.natural_frequencies)
-    return scenario
-
-
-def _plain(value):
-    return dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
-
-
-def _set_field(data: dict, path: str, value) -> None:
-    """Sets the scenario field at dotted `path` in the scenario's YAML data (merging a mapping into one)."""
-    *sections, name = path.split(".")
-    node = data
-    for k, section in enumerate(sections):
-        if node.get(section) is None:
-            node[section] = {}
-        node = node[section]
-        if not isinstance(node, dict):
-            raise ConfigError(f"scenario.{'.'.join(sections[:k + 1])} has no fields, so {path} names none")
-    if isinstance(value, dict) and isinstance(node.get(name), dict):
-        for key, item in value.items():
-            _set_field(node[name], key, item)
-    else:
-        node[name] = copy.deepcopy(value)
-
-
-def load_campaign(path: str | Path) -> Campaign:
-    """Reads a campaign file and builds and validates every flight's scenario (module docstring).
-
-    Raises:
-        ConfigError: naming the campaign field and the file (and the scenario field, if it is one).
-    """
-    path = Path(path)
-    return Campaign(path, _CampaignFile(path).flights())
 
 
 def fly(scenario_yaml: str) -> dict:
@@ -397,8 +119,10 @@ def _records(campaign: Campaign, out: Path) -> list[dict]:
 
 
 def _label(variation: dict, varied: set) -> str:
-    """The variation's overrides that differ between the campaign's variations, by their last name."""
-    return ", ".join(f"{path.rsplit('.', 1)[-1]} = {value}" for path, value in variation.items() if path in varied) or "all"
+    """The variation's overrides that differ between the campaign's variations, by their last name ("base
+    scenario" for none)."""
+    return (", ".join(f"{path.rsplit('.', 1)[-1]} = {value}" for path, value in variation.items() if path in varied)
+            or "base scenario")
 
 
 def _share(count: int, total: int):

@@ -12,7 +12,8 @@ import pytest
 from pydrake.common.yaml import yaml_dump_typed
 
 import aerobat_drake.campaign as campaign_module
-from aerobat_drake.campaign import SEED_FIELDS, campaign_client, fly, flight_file, load_campaign, run_campaign
+from aerobat_drake.campaign import campaign_client, fly, flight_file, run_campaign
+from aerobat_drake.campaign_file import SEED_FIELDS, load_campaign
 from aerobat_drake.diagram import SimulationDiverged
 from aerobat_drake.io import write_json_atomically
 from aerobat_drake.scenario import Scenario, load_scenario
