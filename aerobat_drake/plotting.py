@@ -332,15 +332,17 @@ def plot_roll_error_against_gust(amplitudes, roll_rms_errors_deg, limit_deg: flo
 def plot_success_per_variation(labels, shares, counts, path: str | Path | None = None) -> Figure:
     """Per variation of a campaign (e.g. per fault), the share of its finished flights (`counts`) that meet
     the paper's roll criteria (a share of None: no flight finished)."""
-    figure = _new_figure(7, 1.2 + 0.35 * len(labels))
+    labels = [f"{label}: {'—' if share is None else f'{100 * share:.0f} %'} of {count}"
+              for label, share, count in zip(labels, shares, counts)]
+    width = 4.0 + 0.075 * max((len(label) for label in labels), default=0)  # room for the labels, inches
+    figure = _new_figure(width, 1.2 + 0.35 * len(labels))
     ax = figure.add_subplot()
     positions = np.arange(len(labels))
     ax.barh(positions, [100 * (s or 0.0) for s in shares], color="tab:green")
-    for y, share, count in zip(positions, shares, counts):
-        ax.text(1, y, f"{'—' if share is None else f'{100 * share:.0f} %'} of {count}", va="center")
     ax.set_yticks(positions, labels)
     ax.invert_yaxis()
     ax.set_xlim(0, 100)
+    ax.spines[["right", "top"]].set_visible(False)
     ax.set_xlabel("flights that meet the roll criteria, %")
     if path is not None:
         save_figure(figure, path)
