@@ -359,12 +359,13 @@ class IndicialAero(LeafSystem):
             circulates about e_c × e_n (right-hand rule), which is −s·e_s: from the second point to
             the first on the left wing, first to second on the right (`bound_vortex_sense`).
 
-    Caching: "strip airflow" (u_c, u_n, U, α, α̂, drag; from the inputs) is all the derivatives need:
-    given the airflow, ξ̇ = M ξ + c is linear in ξ, and the airflow entry holds M and c, so one
-    derivative is one matrix–vector product (in a diagram the inputs change only at the plant's
-    steps, not at the integrator's stages). "strip loads" (Γ, downwash, lifts and the body wrenches;
-    airflow and ξ) and "total force and moment" are computed once per context and shared by every
-    output.
+    Caching: "strip airflow" (u_c, u_n, U, α, α̂, drag; from the inputs) is all the lag equations need:
+    given the airflow, ξ̇ = M ξ + c is linear in ξ, and the airflow entry holds M and c, so a derivative
+    is one matrix–vector product and a lag step four (in a diagram the inputs change only at the plant's
+    steps). "strip loads" (Γ, downwash, lifts and the body wrenches; airflow and ξ) and "total force and
+    moment" are computed once per context and shared by every output; with a time step, the step event
+    computes the loads of its new ξ itself (the spatial forces it holds), and the logged outputs at the
+    next publish find the airflow of the same plant state cached.
     """
 
     def __init__(self, strips: StripGeometry, config: AeroConfig | None = None,
