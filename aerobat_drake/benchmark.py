@@ -401,7 +401,7 @@ def closed_loop_run(duration: float, scenario: str = "free_flight", plant_step: 
 
     import numpy as np
 
-    from aerobat_drake.analysis import banking_turn_metrics, solve_times
+    from aerobat_drake.analysis import run_metrics, solve_times
     from aerobat_drake.control import STATISTICS
     from aerobat_drake.diagram import build_diagram, simulate
 
@@ -421,9 +421,7 @@ def closed_loop_run(duration: float, scenario: str = "free_flight", plant_step: 
                            "max": float(solve_ms.max())} if solve_ms.size else {},
               "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
     if metrics:
-        logs = {name: logger.FindLog(context) for name, logger in handles.loggers.items()}
-        clamps = handles.regulators.get_clamp_count_output_port().Eval(handles.regulators.GetMyContextFromRoot(context))[0]
-        report["metrics"] = banking_turn_metrics(handles, logs, result.wall_time, clamps)
+        report["metrics"] = run_metrics(handles, result)[1]
     return report
 
 
