@@ -52,3 +52,17 @@ def test_bad_settings_are_named():
         median_over(0, dict)
     with pytest.raises(SystemExit):
         main(["--repeats", "0"])
+
+
+def test_plant_step_study_flies_each_step_and_the_rolled_start(tmp_path):
+    """The plant-step section (not in the default run): one flight per plant step and the noise flight,
+    each with the metrics it compares and a finite wall time."""
+    from aerobat_drake.benchmark import PLANT_STEP_METRICS, PLANT_STEPS
+
+    report = benchmark_report(quick=True, sections=["plant_step"])
+    rows = report["plant_step"]
+    assert list(rows) == [f"step_{round(step * 1e6)}us" for step in PLANT_STEPS] + ["step_100us_rolled_start"]
+    for row in rows.values():
+        assert set(PLANT_STEP_METRICS) <= set(row)
+        assert math.isfinite(row["wall_s"]) and row["wall_s"] > 0
+        assert row["loop_closure_max_gap_m"] < 1e-3
