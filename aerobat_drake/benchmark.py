@@ -37,7 +37,8 @@ def wake_frame_cost(grid_points: int = 100, repeats: int = 5, frequency: float =
 def flapping_aerobat(with_aero: bool, free_floating: bool = True):
     """Simulator of the full plant flapping at 10 Hz (generator → crank servos, regulators held at
     nominal), with or without the aerodynamics connected through the plant's ports; the body free and
-    moving forward at 2 m/s, or welded; fixed-step RK3 at the plant's step. Returns (simulator, aerobat,
+    moving forward at 2 m/s, or welded; Σ_Aero steps with the plant (its default), so nothing is left for
+    the integrator (fixed-step RK3 at the plant's step, as in the scenarios). Returns (simulator, aerobat,
     aero or None)."""
     import math
 

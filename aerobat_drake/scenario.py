@@ -168,9 +168,11 @@ class Scenario:
     """Sampling period of the logs, s."""
     simulator: SimulatorConfig = dataclasses.field(default_factory=lambda: SimulatorConfig(
         integration_scheme="runge_kutta3", max_step_size=1e-4, use_error_control=False))
-    """Integrator of the continuous states (regulators, aerodynamics): Drake has no classical RK4, so the
-    paper's 1e-4 s fourth-order Runge–Kutta becomes fixed-step RK3 at the same step. The plant itself is
-    discrete and steps at plant.time_step."""
+    """Integrator of the continuous states, if any: by default the regulators and Σ_Aero's lag states step
+    with the plant (`regulators.servo_integration`, `aero.lag_integration`: "plant_step") and nothing is
+    integrated; with "continuous", they are, and Drake having no classical RK4, the paper's 1e-4 s
+    fourth-order Runge–Kutta becomes fixed-step RK3 at the same step. The plant itself is discrete and
+    steps at plant.time_step."""
 
     def validate(self, path: str) -> None:
         check_positive(f"{path}.duration", self.duration)
