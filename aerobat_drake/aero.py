@@ -74,6 +74,7 @@ scripts/flight_envelope.py compares the lift laws over forward speed and pitch f
 Air density: default 1.225 kg/m³ (sea level); the Aerobat group's models used 1.0.
 """
 
+import copy
 import dataclasses
 import math
 import typing
@@ -142,13 +143,13 @@ class AeroConfig:
     """(d0, d1, d2, d3_deg) of the drag fit C_D = d0 − d1 cos(d2·α_deg + d3_deg); all zero: no drag."""
     lag_integration: str = "plant_step"
     """How `add_indicial_aero` integrates the Wagner lag states ξ. "plant_step" (default): ξ is discrete
-    state, advanced with each step of the (discrete) plant by one classical fourth-order Runge–Kutta step
-    (the paper's integrator at its 1e-4 s step) at that step's airflow; the plant's state, and so the
-    airflow, is constant over a step, so the lag equations are linear with constant coefficients there
-    and the step costs four matrix–vector products, with no continuous integrator in the loop.
-    "continuous": ξ is continuous state, integrated by the simulator's integrator (RK3 in the scenarios),
-    driven by the airflow after the plant's step. A standalone `IndicialAero` (no plant) is continuous
-    unless it is given a time step."""
+    state, advanced half a step after each step of the (discrete) plant by one classical fourth-order
+    Runge–Kutta step (the paper's integrator at its 1e-4 s step) at the airflow of the plant's new state;
+    the plant's state, and so the airflow, is constant over a step, so the lag equations are linear with
+    constant coefficients there and the step costs four matrix–vector products, with no continuous
+    integrator in the loop. "continuous": ξ is continuous state, integrated by the simulator's integrator
+    (RK3 in the scenarios), also driven by the airflow after the plant's step. A standalone `IndicialAero`
+    (no plant) is continuous unless it is given a time step."""
 
     def validate(self, path: str) -> None:
         check_positive(f"{path}.air_density", self.air_density)
@@ -337,9 +338,10 @@ class IndicialAero(LeafSystem):
     """Σ_Aero (module docstring): strips with two Wagner lag states each (ξ, 2N) and an algebraic lifting
     line; forces returned as one ExternallyAppliedSpatialForce per strip-carrying body.
 
-    ξ is continuous state (`time_step` None), or discrete state advanced every `time_step` seconds by one
-    classical RK4 step at the airflow of the step's start (`AeroConfig.lag_integration`); `lag_state`,
-    `set_lag_state` and `lag_derivatives` work in either case.
+    ξ is continuous state (`time_step` None), or discrete state advanced by one classical RK4 step every
+    `time_step` seconds, half a step after the plant's steps, at the airflow of the plant's new state, the
+    forces of the stepped ξ then held as state for the plant's next step (`AeroConfig.lag_integration`);
+    `lag_state`, `set_lag_state` and `lag_derivatives` work in either case.
 
     Input ports:
         body_poses: list of RigidTransform X_WL indexed by body index (MultibodyPlant's port).
@@ -359,7 +361,7 @@ class IndicialAero(LeafSystem):
             circulates about e_c × e_n (right-hand rule), which is −s·e_s: from the second point to
             the first on the left wing, first to second on the right (`bound_vortex_sense`).
 
-    Caching: "strip airflow" (u_c, u_n, U, α, α̂, drag; from the inputs) is all the lag equations need:
+    Caching: "strip airflow" (u_c, u_n, U, α, α̂, the drag factor; from the inputs) is all the lag equations need:
     given the airflow, ξ̇ = M ξ + c is linear in ξ, and the airflow entry holds M and c, so a derivative
     is one matrix–vector product and a lag step four (in a diagram the inputs change only at the plant's
     steps). "strip loads" (Γ, downwash, lifts and the body wrenches; airflow and ξ) and "total force and
@@ -466,7 +468,7 @@ class IndicialAero(LeafSystem):
             self._spatial_forces = self.DeclareStateOutputPort("spatial_forces", self._forces_state)
         self._strip_outputs = {
             "strip_lift": vector_output("strip_lift", n, self._loads, "lift", loads),
-            "strip_drag": vector_output("strip_drag", n, self._airflow, "drag", airflow),
+            "strip_drag": self.DeclareVectorOutputPort("strip_drag", n, self._calc_strip_drag, airflow),
             "strip_circulation": vector_output("strip_circulation", n, self._loads, "gamma", loads),
             "strip_angle_of_attack": vector_output("strip_angle_of_attack", n, self._airflow, "alpha", airflow),
         }
@@ -583,7 +585,6 @@ class IndicialAero(LeafSystem):
         if not finite:
             self._raise_non_finite(context, X, V, wind)
         out.X = X
-        out.drag = out.drag_factor * out.speed
 
     def _raise_non_finite(self, context, X, V, wind) -> None:
         """Names the first strip whose body pose or velocity is not finite, or the wind."""
@@ -600,8 +601,7 @@ class IndicialAero(LeafSystem):
         (aero_kernels.strip_loads)."""
         out = value.get_mutable_value()
         air = self._airflow.Eval(context)
-        xi = (context.get_discrete_state(0).value() if self.time_step is not None  # (a read-only view)
-              else context.get_continuous_state_vector().CopyToVector())
+        xi = self._lag_state_view(context)
         p_LQ, e_c, e_n = self._strip_frames
         out.gamma, out.downwash, out.lift, out.chordwise, out.normal, out.wrench_W, finite = strip_loads(
             self._gamma_matrix, self._downwash_matrix, self._phi0, air.alpha_hat, xi, air.speed, air.u_c, air.u_n,
@@ -631,7 +631,7 @@ class IndicialAero(LeafSystem):
         air = self._airflow.Eval(context)
         p_LQ, e_c, e_n = self._strip_frames
         xi, *_, wrench_W, finite = rk4_step_and_loads(
-            air.wagner_matrix, air.wagner_offset, context.get_discrete_state(0).value(), self.time_step,
+            air.wagner_matrix, air.wagner_offset, self._lag_state_view(context), self.time_step,
             self._gamma_matrix, self._downwash_matrix, self._phi0, air.alpha_hat, air.speed, air.u_c, air.u_n,
             air.drag_factor, self._lift_factor, air.X, self._slot, p_LQ, e_c, e_n)
         if not finite:
@@ -645,9 +645,13 @@ class IndicialAero(LeafSystem):
 
     def lag_state(self, context) -> np.ndarray:
         """ξ = [x1; x2] (2N,), a copy; continuous or discrete state (`time_step`)."""
+        return np.array(self._lag_state_view(context))
+
+    def _lag_state_view(self, context) -> np.ndarray:
+        """ξ without a copy where it can (the discrete state's read-only view)."""
         if self.time_step is None:
             return context.get_continuous_state_vector().CopyToVector()
-        return np.array(context.get_discrete_state(0).value())
+        return context.get_discrete_state(0).value()
 
     def set_lag_state(self, context, xi) -> None:
         """Sets ξ (2N) in this system's `context`."""
@@ -668,12 +672,7 @@ class IndicialAero(LeafSystem):
         """The ExternallyAppliedSpatialForce list at `context`'s inputs and lag state (new objects). With a
         time step the `spatial_forces` output holds these from the step after the state was set (it is state:
         the forces the plant applies over its step); without, the output is this."""
-        forces = []
-        for b, wrench in zip(self.strips.body_indices, self._loads.Eval(context).wrench_W.reshape(self._k, 6)):
-            force = _AppliedForce()
-            force.body_index, force.p_BoBq_B, force.F_Bq_W = BodyIndex(b), np.zeros(3), SpatialForce(wrench)
-            forces.append(force)
-        return forces
+        return [copy.copy(force) for force in self._forces(self._loads.Eval(context).wrench_W)]
 
     def _forces(self, wrench_W: np.ndarray) -> list:
         """The ExternallyAppliedSpatialForce list of the body wrenches (K, 2, 3) (the buffers, rewritten)."""
@@ -690,6 +689,10 @@ class IndicialAero(LeafSystem):
         torque_W, force_W = wrench_W[:, 0], wrench_W[:, 1]
         moment_W = np.sum(torque_W + _cross(X_bodies[:, :, 3] - p_Wcm, force_W), axis=0)
         out.force_B, out.moment_B = R_WB.T @ np.sum(force_W, axis=0), R_WB.T @ moment_W
+
+    def _calc_strip_drag(self, context, output) -> None:
+        air = self._airflow.Eval(context)  # (½ρcΔy·C_D·U)·U, only when asked: not on the per-step path
+        output.SetFromVector(air.drag_factor * air.speed)
 
     def _calc_strip_force(self, context, output) -> None:
         forces, X = self._loads.Eval(context), self._airflow.Eval(context).X

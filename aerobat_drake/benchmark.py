@@ -319,13 +319,13 @@ def plant_and_aero_costs(repeats: int = 3, duration: float = 0.2, step_repeats: 
     subtracted; `aero_step_cost`), and the wall time it adds per simulated second."""
     overhead = median_over(repeats, lambda: aero_simulation_overhead(duration))
 
-    def step():
+    def forces():
         cost = aero_step_cost(step_repeats)
         return {"forces_fresh_inputs_us": (cost["aero_forces_fresh_inputs_us"]
                                            - cost["aero_forces_fresh_inputs_setup_us"])}
 
     return {"plant": {"wall_per_sim_s": overhead["flapping_wall_per_sim_s_without_aero"], "duration_s": duration},
-            "aero": {**median_over(repeats, step),
+            "aero": {**median_over(repeats, forces),
                      "wall_per_sim_s": overhead["aero_added_wall_per_sim_s"],
                      "plant_with_aero_wall_per_sim_s": overhead["flapping_wall_per_sim_s_with_aero"]}}
 
