@@ -15,12 +15,11 @@ merged into.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import typing
 from pathlib import Path
-
-import copy
 
 import yaml
 from pydrake.common import pretty_class_name

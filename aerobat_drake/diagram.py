@@ -64,6 +64,7 @@ import sys
 import time
 
 import numpy as np
+from pydrake.common.yaml import yaml_dump_typed
 from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.math import SpatialVelocity
@@ -72,22 +73,22 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, InputPortIndex, O
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer, VectorLogSink
 from threadpoolctl import threadpool_limits
 
-from aerobat_drake.aero import IndicialAero, add_indicial_aero
+from aerobat_drake.aero.indicial_aero import IndicialAero, add_indicial_aero
+from aerobat_drake.aero.wind import WindSource
 from aerobat_drake.config import ConfigError, validate
 from aerobat_drake.control.choice import make_controller
 from aerobat_drake.control.controller_config import Collocation
-from aerobat_drake.control.cycle_mpc import CycleMPC
+from aerobat_drake.control.guidance.law import make_guidance
 from aerobat_drake.control.ports import LOOP_STATISTICS, RegulatorController, check_controller_ports
-from aerobat_drake.disturbances import WindSource
-from aerobat_drake.generator import Generator, MotorWork
-from aerobat_drake.guidance import make_guidance
-from aerobat_drake.imu import ESTIMATION_SIGNALS, add_sensors_and_estimator
-from aerobat_drake.plant import AerobatPlant, add_aerobat
-from aerobat_drake.reference import make_reference_source
-from aerobat_drake.regulators import RegulatorActuators
-from aerobat_drake.scenario import Scenario
-from aerobat_drake.sensors import BodySensor, CycleMeanFilter, SensorNoise
-from aerobat_drake.visualization import ReplayVisualizers, add_visualization
+from aerobat_drake.control.reference import make_reference_source
+from aerobat_drake.flight.periodic_orbit import PeriodicOrbit, history_from_plant_log, orbit_key, orbit_scenario
+from aerobat_drake.outputs.replay import ReplayVisualizers, add_visualization
+from aerobat_drake.robot.generator import Generator, MotorWork
+from aerobat_drake.robot.plant import AerobatPlant, add_aerobat
+from aerobat_drake.robot.regulators import RegulatorActuators
+from aerobat_drake.scenario import Scenario, load_scenario
+from aerobat_drake.sensing.body_sensor import BodySensor, CycleMeanFilter, SensorNoise
+from aerobat_drake.sensing.imu import ESTIMATION_SIGNALS, add_sensors_and_estimator
 
 EXPORTED_OUTPUTS = ("plant_state", "regulator_state", "flap_frequency", "crank_torque", "motor_work", "aero_force_B",
                     "aero_moment_B", "wind_velocity_W", "reference", "regulator_command", "solve_statistics",
@@ -254,8 +255,7 @@ def _add_sensing(builder: DiagramBuilder, scenario: Scenario, aerobat: AerobatPl
     measured = {name: sensor.GetOutputPort(name) for name in ("body_state", "air_velocity_B", "crank_angle", "position_W")}
     if scenario.sensing.enabled:
         wired = add_sensors_and_estimator(builder, scenario, aerobat, sensor, signals.outputs["regulator_state"],
-                                          isinstance(scenario.controller, CycleMPC)
-                                          and scenario.sensing.estimator.cycle_filter)
+                                          scenario.cycle_filter)
         signals.outputs.update(wired["logged"])
         measured = wired["measured"]
     if scenario.sensor_noise.enabled:
@@ -457,3 +457,16 @@ def simulate(handles: AerobatDiagram, duration: float | None = None, progress: b
     finally:
         bar.close()
     return RunResult(simulator, time.perf_counter() - start)
+
+
+def fly_periodic_orbit(scenario: Scenario, samples: int, lengths=None) -> PeriodicOrbit:
+    """Flies one wing beat of `scenario`'s periodic flight (flight.periodic_orbit.orbit_scenario: no controller,
+    the regulators held at `lengths`, default the flap-cycle model's) and returns it as a PeriodicOrbit stamped
+    with its scenario's key: what `aerobat-trim --orbits` writes and a study that changes the robot registers
+    (flight.periodic_orbit.register) before it builds that robot's diagram."""
+    nominal = orbit_scenario(scenario, samples, lengths)
+    handles = build_diagram(load_scenario(data=yaml_dump_typed(nominal)))
+    result = simulate(handles)
+    log = handles.loggers["plant_state"].FindLog(result.simulator.get_context())
+    return PeriodicOrbit(key=orbit_key(nominal), samples=samples, lengths=tuple(nominal.regulator_commands),
+                         period=nominal.duration, history=history_from_plant_log(handles.aerobat, log.data(), samples))

@@ -7,6 +7,22 @@ Four sections perturb a flight, all off by default: `disturbances` (a 1-cosine g
 in the wind), `regulator_faults` (a stuck regulator, servos of another bandwidth), `sensor_noise` (on the
 attitude and rates the controller sees) and `model_error` (mass, centre of mass, inertia and air density of
 the plant against the controller's model).
+
+Fidelity profiles: named sets of the settings that trade a flight's accuracy for its speed.
+
+A scenario (or a campaign file) names its profile, ``fidelity: fast``; the profile's settings are a layer of
+the scenario between the code's defaults and the file (scenario.load_scenario), so a file that also sets
+one of them keeps its own value. `with_fidelity` applies a profile to a Scenario in Python.
+
+    paper   the paper's 1e-4 s throughout (the code's defaults): the plant's step, Σ_Aero's lag states and
+            forces stepped with every plant step, the logs at 1 kHz
+    fast    the plant at 1.25e-4 s, Σ_Aero stepped every 1 ms (8 plant steps; its forces held between),
+            the logs at 500 Hz: validated against `paper` on the default free flight, the roll stand and a
+            gust flight (README, "Performance"; aerobat-benchmark --sections profiles)
+
+The Wagner lags' fastest time constant is about 8 ms (the tip strip, c/(2U·0.3)) and a wing beat 100 ms, so
+1 ms of Σ_Aero is resolved; the plant's step sets the linkage's and the body's first-order discretisation
+error, which is why it moves less.
 """
 
 
@@ -16,28 +32,62 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-
 from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import SimulatorConfig
 
-from aerobat_drake.config import (ConfigError, check_choice, check_length, check_positive, check_range, load_typed,
-                                  parse_yaml, validate)
-from aerobat_drake.aero import AeroConfig, plant_steps_per_update
+from aerobat_drake.aero.indicial_aero import AeroConfig, plant_steps_per_update
+from aerobat_drake.aero.wind import DisturbanceConfig, TurbulenceConfig
+from aerobat_drake.config import (
+    ConfigError,
+    check_choice,
+    check_length,
+    check_positive,
+    check_range,
+    load_typed,
+    parse_yaml,
+    validate,
+)
+from aerobat_drake.control.cascade import Cascade
 from aerobat_drake.control.choice import ControllerChoice
 from aerobat_drake.control.cycle_mpc import CycleMPC
-from aerobat_drake.disturbances import DisturbanceConfig
-from aerobat_drake.fidelity import FIDELITY_PROFILES, profile_layer
-from aerobat_drake.generator import GeneratorConfig
-from aerobat_drake.imu import SensingConfig
-from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
-from aerobat_drake.paths import PathChoice
-from aerobat_drake.plant import PlantConfig
-from aerobat_drake.reference import ReferenceConfig
-from aerobat_drake.regulators import RegulatorConfig, RegulatorFaultConfig
-from aerobat_drake.sensors import SensorNoiseConfig
-from aerobat_drake.trim import TrimConfig
-from aerobat_drake.trim_file import TRIM_FILE, free_flight
-from aerobat_drake.visualization import VisualizationConfig
+from aerobat_drake.control.guidance.paths import PathChoice
+from aerobat_drake.control.reference import ReferenceConfig
+from aerobat_drake.flight.periodic_orbit import periodic_history
+from aerobat_drake.flight.trim import TrimConfig
+from aerobat_drake.flight.trim_file import TRIM_FILE, free_flight
+from aerobat_drake.outputs.replay import VisualizationConfig
+from aerobat_drake.robot.generator import GeneratorConfig
+from aerobat_drake.robot.kinematics import NOMINAL_REGULATOR_LENGTHS
+from aerobat_drake.robot.plant import PlantConfig
+from aerobat_drake.robot.regulators import RegulatorConfig, RegulatorFaultConfig
+from aerobat_drake.sensing.body_sensor import SensorNoiseConfig
+from aerobat_drake.sensing.imu import SensingConfig, cycle_filter_samples
+
+SCENARIO_DIRECTORY = Path(__file__).resolve().parents[1] / "scenarios"
+"""The shipped scenario files (in a checkout)."""
+
+FIDELITY_PROFILES = {
+    "paper": {"plant": {"time_step": 1.0e-4}, "aero": {"update_period": None}, "log_period": 1.0e-3},
+    "fast": {"plant": {"time_step": 1.25e-4}, "aero": {"update_period": 1.0e-3}, "log_period": 2.0e-3},
+}
+"""Each profile's settings as scenario YAML data; "paper"'s are the code's defaults. Every profile sets the
+same fields, so a profile over a scenario of another profile replaces all of its settings."""
+
+
+def profile_layer(name: str) -> str:
+    """The profile's settings as a YAML layer, with its name (``fidelity: <name>``).
+
+    Raises:
+        ConfigError: naming the profile if it is unknown.
+    """
+    check_choice("fidelity", name, FIDELITY_PROFILES)
+    return yaml.safe_dump({**FIDELITY_PROFILES[name], "fidelity": name})
+
+
+def with_fidelity(scenario, name: str, check_orbits: bool = True):
+    """A copy of the Scenario `scenario` with the profile `name`'s settings over it (and its name); see
+    `load_scenario` for `check_orbits`."""
+    return load_scenario(data=profile_layer(name), defaults=scenario, check_orbits=check_orbits)
 
 
 @dataclasses.dataclass
@@ -122,6 +172,13 @@ def generator_at_trim(path: str | Path = TRIM_FILE) -> GeneratorConfig:
     return GeneratorConfig(frequency=float(free_flight(path).get("frequency", GeneratorConfig.frequency)))
 
 
+def disturbances_at_trim(path: str | Path = TRIM_FILE) -> DisturbanceConfig:
+    """No disturbance, and the turbulence's airspeed that of the free flight in `path`: |its mean velocity|,
+    m/s (the airspeed of its flight in still air)."""
+    return DisturbanceConfig(turbulence=TurbulenceConfig(
+        airspeed=float(np.linalg.norm(free_flight(path)["mean_velocity"]))))
+
+
 def reference_at_trim(path: str | Path = TRIM_FILE) -> ReferenceConfig:
     """The paper's roll reference with the pitch held at the mean pitch of the free flight in `path`."""
     return ReferenceConfig(pitch_steps=[[0.0, float(free_flight(path)["mean_pitch"])]])
@@ -146,7 +203,7 @@ class Scenario:
     """The trim search (scripts/trim.py) that produces the default initial condition."""
     wind: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
     """Uniform wind velocity in W, m/s."""
-    disturbances: DisturbanceConfig = dataclasses.field(default_factory=DisturbanceConfig)
+    disturbances: DisturbanceConfig = dataclasses.field(default_factory=disturbances_at_trim)
     """A 1-cosine gust and Dryden turbulence added to `wind` (none by default)."""
     regulator_faults: RegulatorFaultConfig = dataclasses.field(default_factory=RegulatorFaultConfig)
     """A stuck regulator, plant servos of another bandwidth than the controller's model (none by default)."""
@@ -182,7 +239,7 @@ class Scenario:
     """Sampling period of the crank motor's torque log, s (each sample costs the plant one more step's solve,
     so it is sampled less often: 20 samples a wing beat at 10 Hz)."""
     fidelity: str = "paper"
-    """The fidelity profile the scenario's settings start from (aerobat_drake.fidelity: "paper", the
+    """The fidelity profile the scenario's settings start from (FIDELITY_PROFILES: "paper", the
     paper's 1e-4 s throughout, or "fast"); its settings are a layer under the scenario file's own."""
     simulator: SimulatorConfig = dataclasses.field(default_factory=lambda: SimulatorConfig(
         integration_scheme="runge_kutta3", max_step_size=1e-4, use_error_control=False))
@@ -237,15 +294,33 @@ class Scenario:
                 raise ConfigError(f"{path}.sensing.imu.rate = {self.sensing.imu.rate!r} is invalid: its period must "
                                   f"be a whole number of plant steps ({path}.plant.time_step = {self.plant.time_step})")
 
+    @property
+    def cycle_filter(self) -> bool:
+        """Whether the controller reads the cycle-start estimator: flying on sensors with the cycle MPC, unless
+        `sensing.estimator.cycle_filter` is false."""
+        return (self.control and self.sensing.enabled and isinstance(self.controller, CycleMPC)
+                and self.sensing.estimator.cycle_filter)
+
+    def periodic_orbits(self) -> dict[str, int]:
+        """The periodic orbits this scenario's diagram reads (flight.periodic_orbit), as samples per wing beat by
+        the field that asks for each: the cascade's inner loop and the cycle-start estimator."""
+        needed = {}
+        if self.control and isinstance(self.controller, Cascade):
+            needed["controller"] = self.controller.orbit_samples
+        if self.cycle_filter:
+            needed["sensing.estimator.cycle_filter"] = cycle_filter_samples(self.sensing, self.controller.load_model())
+        return needed
+
 
 def load_scenario(filename: str | Path | None = None, data: str | None = None,
-                  defaults: Scenario | None = None) -> Scenario:
+                  defaults: Scenario | None = None, check_orbits: bool = True) -> Scenario:
     """Loads a Scenario in layers (config.load_typed): the YAML file `filename` over `defaults` (default: the
-    code's defaults), then the YAML string `data` over that; with neither, the defaults.
+    code's defaults), then the YAML string `data` over that; with neither, the defaults. With `check_orbits`,
+    the periodic orbits its diagram will read must be on file (`check_periodic_orbits`).
 
     A scenario file may start from another: a top-level ``base_scenario: other.yaml`` (relative to the file)
     is loaded first, and the file's fields over it. If a layer names a fidelity profile (``fidelity: fast``;
-    the last one that does), the profile's settings are a layer under the file (aerobat_drake.fidelity).
+    the last one that does), the profile's settings are a layer under the file (FIDELITY_PROFILES).
 
     Raises:
         ConfigError: naming the field (and the file) of an unknown key, a wrong type or a bad value.
@@ -269,4 +344,17 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None,
         scenario = load_typed(Scenario, data=text, defaults=defaults) if text is not None else defaults
     except ConfigError as e:
         raise ConfigError(f"{e} in {filename}") from None
-    return load_typed(Scenario, data=data, defaults=scenario)
+    scenario = load_typed(Scenario, data=data, defaults=scenario)
+    if check_orbits:
+        check_periodic_orbits(scenario, f" in {filename}" if filename is not None else "")
+    return scenario
+
+
+def check_periodic_orbits(scenario: Scenario, where: str = "") -> None:
+    """Raises a ConfigError naming the field if a periodic orbit that `scenario`'s diagram reads
+    (`Scenario.periodic_orbits`) is not on file (flight.periodic_orbit: flown from another robot or start)."""
+    for field, samples in scenario.periodic_orbits().items():
+        try:
+            periodic_history(scenario, samples, field=f"scenario.{field}")
+        except ConfigError as e:
+            raise ConfigError(f"{e}{where}") from None

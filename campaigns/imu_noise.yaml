@@ -1,5 +1,5 @@
 # The banking turn flown on sensors (scenarios/banking_turn_imu.yaml) with the IMU's white noise, constant
-# biases and bias random walks all scaled by 0.5, 1, 2 and 4 from the BMI088 figures (aerobat_drake/imu.py:
+# biases and bias random walks all scaled by 0.5, 1, 2 and 4 from the BMI088 figures (aerobat_drake/sensing/imu.py:
 # gyroscope 0.014 deg/s/sqrt(Hz), zero-rate offset 1 deg/s, 10 deg/h; accelerometer 190 ug/sqrt(Hz), calibrated
 # bias 2 mg, 0.1 mg), ten seeds each (the seed draws the noise and the constant biases). The estimator is tuned to
 # the IMU it flies with. Values in rad/s/sqrt(Hz), rad/s, rad/s/sqrt(s), m/s^2/sqrt(Hz), m/s^2, m/s^2/sqrt(s).

@@ -2,7 +2,7 @@
 # defaults (aerobat_drake.scenario.Scenario()); tests/test_config.py checks that the two agree. Units SI,
 # angles in radians; attitude is Drake's RollPitchYaw of R_WB, so positive pitch is nose DOWN.
 duration: 5.0
-fidelity: paper                   # the paper's 1e-4 s throughout (aerobat_drake.fidelity; "fast" for sweeps)
+fidelity: paper                   # the paper's 1e-4 s throughout (aerobat_drake.scenario; "fast" for sweeps)
 generator:
   frequency: 12.5                 # Hz at the start: the level trim's (aerobat-trim); the cycle MPC commands it
   initial_crank_angle: -1.5707963267948966

@@ -29,15 +29,21 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
 
-from aerobat_drake.analysis import body_history, run_metrics, wing_angle_history
-from aerobat_drake.cli import command
+from aerobat_drake.aero.wake import WakeHistory
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.io import write_json_atomically, write_npz_atomically
-from aerobat_drake.plotting import (plot_frontal_snapshots, plot_path_tracking, plot_states, plot_top_view,
-                                    plot_vorticity_phase_maps, plot_wing_angles)
+from aerobat_drake.outputs.metrics import run_metrics
+from aerobat_drake.outputs.plotting import (
+    plot_frontal_snapshots,
+    plot_path_tracking,
+    plot_states,
+    plot_top_view,
+    plot_vorticity_phase_maps,
+    plot_wing_angles,
+)
+from aerobat_drake.outputs.replay import save_replay
 from aerobat_drake.scenario import load_scenario
-from aerobat_drake.visualization import save_replay
-from aerobat_drake.wake import WakeHistory
+from aerobat_drake_scripts.cli import command
 
 
 @command
@@ -62,7 +68,7 @@ def main(argv=None) -> None:
     write_npz_atomically(args.out / "logs.npz", **arrays)
 
     t = logs["plant_state"].sample_times()
-    body = body_history(handles, logs["plant_state"].data())
+    body = handles.aerobat.body_history(logs["plant_state"].data())
     reference = logs.get("reference")  # only with a controller
     geometry = scenario.path.geometry() if scenario.path is not None else None
     path_W = geometry.sample() if geometry is not None else None
@@ -75,7 +81,7 @@ def main(argv=None) -> None:
                            path=args.out / "path_tracking.png")
     plot_states(t, body.p_WB, body.roll_pitch_yaw, path=args.out / "states.png",
                 references=None if reference is None else (reference.sample_times(), *reference.data()))
-    plot_wing_angles(t, wing_angle_history(handles, logs["plant_state"].data()),
+    plot_wing_angles(t, handles.aerobat.wing_angle_history(logs["plant_state"].data()),
                      logs["regulator_state"].data()[:6].T, path=args.out / "wing_angles.png")
     if handles.aero is not None:  # the frontal views and vorticity maps draw the aerodynamics' logs
         plot_aero_figures(scenario, handles, logs, t, body, args.out)

@@ -26,9 +26,9 @@ import json
 import math
 from pathlib import Path
 
-from aerobat_drake.benchmark import DEFAULT_SECTIONS, SECTIONS, benchmark_report, flatten_report
-from aerobat_drake.cli import command
 from aerobat_drake.io import write_json_atomically
+from aerobat_drake.studies.benchmark import DEFAULT_SECTIONS, SECTIONS, benchmark_report, flatten_report
+from aerobat_drake_scripts.cli import command
 
 
 def format_table(report: dict) -> str:
@@ -64,9 +64,11 @@ def main(argv=None) -> None:
                               sections=args.sections, progress=lambda message: print(f"... {message}", flush=True))
     write_json_atomically(args.out, report)
     if "profiles" in report:
-        from aerobat_drake.plotting import plot_error_against_speed
+        from aerobat_drake.outputs.plotting import plot_error_against_speed
+        from aerobat_drake.studies.fidelity_study import TOLERANCES
 
-        plot_error_against_speed(report["profiles"]["sweep"], args.out.with_name(f"{args.out.stem}_error_vs_speed.png"))
+        plot_error_against_speed(report["profiles"]["sweep"], TOLERANCES,
+                                 args.out.with_name(f"{args.out.stem}_error_vs_speed.png"))
     print(format_table(report))
     print(f"wrote {args.out}")
 

@@ -3,7 +3,7 @@
     aerobat-campaign --campaign campaigns/lateral_gust.yaml --out results/lateral_gust [--workers N]
     aerobat-campaign --campaign FILE --out DIR --scheduler tcp://HOST:8786
 
-The campaign file names a base scenario and its variations (aerobat_drake/campaign_file.py, README "Robustness
+The campaign file names a base scenario and its variations (aerobat_drake/studies/campaign_file.py, README "Robustness
 campaigns"); a bad one is rejected with the field named before any flight starts. Without --scheduler the
 flights run on a LocalCluster of N worker processes (default: one per core). Each flight's result is written
 to DIR/flights/<id>.json the moment it finishes; run the same command again to resume a campaign that was
@@ -14,9 +14,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from aerobat_drake.campaign import campaign_client, flight_file, run_campaign
-from aerobat_drake.campaign_file import load_campaign
-from aerobat_drake.cli import command
+from aerobat_drake.studies.campaign import campaign_client, flight_file, run_campaign
+from aerobat_drake.studies.campaign_file import load_campaign
+from aerobat_drake_scripts.cli import command
 
 
 def positive_int(text: str) -> int:

@@ -11,13 +11,11 @@ import json
 import math
 from pathlib import Path
 
-
-from aerobat_drake.analysis import max_loop_closure_gap, wing_angle_history
-from aerobat_drake.cli import command
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.io import write_json_atomically, write_npz_atomically
-from aerobat_drake.plotting import plot_wing_angles
+from aerobat_drake.outputs.plotting import plot_wing_angles
 from aerobat_drake.scenario import load_scenario
+from aerobat_drake_scripts.cli import command
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "flapping.yaml"
 
@@ -44,14 +42,14 @@ def main(argv=None) -> None:
     plant_log = handles.loggers["plant_state"].FindLog(context)
     regulator_log = handles.loggers["regulator_state"].FindLog(context)
     times = plant_log.sample_times()
-    angles = wing_angle_history(handles, plant_log.data())
+    angles = handles.aerobat.wing_angle_history(plant_log.data())
     args.out.mkdir(parents=True, exist_ok=True)
     plot_wing_angles(times, angles, regulator_log.data()[:6].T, args.out / "wing_angles.png")
     write_npz_atomically(args.out / "logs.npz", time=times, plant_state=plant_log.data(),
                          regulator_state=regulator_log.data())
     metrics = {
         "duration_s": scenario.duration,
-        "loop_closure_max_gap_m": max_loop_closure_gap(handles, plant_log.data()),
+        "loop_closure_max_gap_m": handles.aerobat.max_loop_closure_gap(plant_log.data()),
         "shoulder_range_deg": [math.degrees(angles[:, 0].min()), math.degrees(angles[:, 0].max())],
         "elbow_range_deg": [math.degrees(angles[:, 1].min()), math.degrees(angles[:, 1].max())],
         "wall_s": result.wall_time,

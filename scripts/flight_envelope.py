@@ -5,7 +5,7 @@ moves at a fixed horizontal velocity U along world x with a fixed pitch (nose-up
 this edge only); there is no body rotation. For each high-α model of aero.py the periodic response of
 the Wagner states over one flap cycle is solved for the sampled gait (the trapezoidal rule on the system's
 own A_ξ, B_ξ·y1 at the samples, and the periodic initial state from the monodromy matrix:
-aerobat_drake.trim.cycle_average), then the forces are averaged over the cycle:
+aerobat_drake.flight.trim.cycle_average), then the forces are averaged over the cycle:
 
     thrust  = mean force along the flight path (+x of W; negative: net drag)
     lift    = mean vertical force (+z of W), compared with the weight m·g (m = 23.67 g)
@@ -25,13 +25,13 @@ import math
 import time
 from pathlib import Path
 
-from aerobat_drake.aero import AeroConfig
-from aerobat_drake.prescribed_motion import PrescribedFlapping
-from aerobat_drake.cli import command
+from aerobat_drake.aero.indicial_aero import AeroConfig
+from aerobat_drake.aero.prescribed_motion import PrescribedFlapping
+from aerobat_drake.flight.trim import GRAVITY, cycle_average
 from aerobat_drake.io import write_json_atomically
-from aerobat_drake.model_file import ModelConfig
-from aerobat_drake.planform import WingPlanform
-from aerobat_drake.trim import GRAVITY, cycle_average
+from aerobat_drake.robot.model_file import ModelConfig
+from aerobat_drake.robot.planform import WingPlanform
+from aerobat_drake_scripts.cli import command
 
 SPEEDS = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
 PITCHES_DEG = [-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0]

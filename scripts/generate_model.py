@@ -1,7 +1,7 @@
 """Rewrites aerobat_drake/models/aerobat.sdf and its membrane meshes from the reference geometry."""
 
-from aerobat_drake.cli import command
-from aerobat_drake.model_file import write_model_files
+from aerobat_drake.robot.model_file import write_model_files
+from aerobat_drake_scripts.cli import command
 
 
 @command

@@ -18,12 +18,17 @@ import json
 import math
 from pathlib import Path
 
-from aerobat_drake.cli import command
 from aerobat_drake.config import ConfigError
 from aerobat_drake.control import DEFAULT_MODEL_FILE
 from aerobat_drake.control.cascade import DEFAULT_CASCADE_MODEL_FILE
-from aerobat_drake.control.identification import (FullModelMoments, IdentificationConfig, flight_validation_error,
-                                                  identify, orbit_deviation_model)
+from aerobat_drake.control.identification import (
+    FullModelMoments,
+    IdentificationConfig,
+    flight_validation_error,
+    identify,
+    orbit_deviation_model,
+)
+from aerobat_drake_scripts.cli import command
 
 
 def read_trim(path: Path) -> dict:
@@ -110,9 +115,12 @@ def report(model, metadata: dict, out: Path) -> None:
 
 def identify_free_flight(config: IdentificationConfig, out: Path) -> None:
     """Identifies the cascade's inner model about the default scenario's free flight (module docstring)."""
-    from aerobat_drake.estimator import periodic_history
+    from aerobat_drake.diagram import fly_periodic_orbit
+    from aerobat_drake.flight.trim_file import free_flight
     from aerobat_drake.scenario import Scenario
-    from aerobat_drake.trim_file import free_flight
+
+    def fly_cycle(scenario, samples, lengths):
+        return fly_periodic_orbit(scenario, samples, lengths).history
 
     scenario = Scenario()
     flight = free_flight()
@@ -124,12 +132,12 @@ def identify_free_flight(config: IdentificationConfig, out: Path) -> None:
           f"{config.forward_speed:.4g} m/s, pitch {math.degrees(config.pitch):.3g}°")
     sampler = FullModelMoments(scenario.regulators, scenario.generator, scenario.plant, scenario.aero, config)
     steady, metadata = identify(sampler)
-    model, anchoring = orbit_deviation_model(steady, periodic_history(scenario, 2 * config.samples_per_cycle,
-                                                                      steady.lengths_nominal))
+    model, anchoring = orbit_deviation_model(steady, fly_cycle(scenario, 2 * config.samples_per_cycle,
+                                                               steady.lengths_nominal))
     metadata.update(derivation=f"{sampler.derivation}; the zero-order moment anchored to the free flight's own "
                                f"within-cycle history (identification.orbit_deviation_model)",
                     generated_by="scripts/identify_prediction_model.py --free-flight",
-                    anchoring=anchoring, flight_validation=flight_validation_error(model, scenario))
+                    anchoring=anchoring, flight_validation=flight_validation_error(model, scenario, fly_cycle))
     model.to_json(out, metadata)
     report(model, metadata, out)
 

@@ -2,12 +2,13 @@
 
     aerobat-trim [--scenario scenarios/banking_turn.yaml] [--out aerobat_drake/models/trim.json]
                  [--model-out aerobat_drake/models/flap_cycle_model.json]
+    aerobat-trim --orbits [SCENARIO ...]
 
 Two trims of the scenario's robot (aerodynamics, masses, flapping frequency), both deterministic:
 
-1. the cycle-averaged trim (aerobat_drake.trim.trim): the gait prescribed on a body in steady flight at
+1. the cycle-averaged trim (aerobat_drake.flight.trim.trim): the gait prescribed on a body in steady flight at
    `trim.pitch` (the paper's −10°), level flight with the most stroke left on every regulator;
-2. the free robot's level periodic flight (aerobat_drake.flap_cycle.level_flight_trim): the whole cascade
+2. the free robot's level periodic flight (aerobat_drake.flight.flap_cycle.level_flight_trim): the whole cascade
    with its body free, over the flapping frequency (inside `generator.frequency_range`) and the lengths:
    the state that repeats every wing beat, climb 0, the lengths as near mid-stroke as level flight allows,
    searched from the periodic flight at `trim.free_flight_lengths`; and the flap-cycle map linearised
@@ -18,10 +19,17 @@ lag states), its default frequency that flight's, and its default pitch referenc
 pitch. For the free robot it also tabulates the periodic flights with the level flight's lengths held
 over the frequency (POWER_FREQUENCIES): mean pitch, speed, climb rate and the crank motor's power.
 
+With --orbits it flies only the periodic orbits that the scenarios' diagrams read (the cascade's inner loop
+and the cycle-start estimator track the periodic flight's own within-cycle swing;
+aerobat_drake.flight.periodic_orbit), each in every fidelity profile, and writes them into
+aerobat_drake/models/periodic_orbits.json beside those there: by default those of every shipped scenario
+that reads one. Run it after a trim: an orbit is stamped with its robot and start, and a scenario whose
+orbit is not on file is refused when it loads.
+
 For a scenario on the pitch or the two-axis stand (`plant: {mount: pitch_gimbal}` or `two_axis_gimbal`,
 scenarios/pitch_gimbal.yaml, scenarios/two_axis_gimbal.yaml) the second step is the stand's periodic
 flight at `trim.pitch` in the scenario's stream instead
-(aerobat_drake.flap_cycle.stand_flight_trim: the three lengths nearest mid-stroke that hold it), written
+(aerobat_drake.flight.flap_cycle.stand_flight_trim: the three lengths nearest mid-stroke that hold it), written
 under "stand_flight", with its own flap-cycle model.
 """
 
@@ -32,16 +40,16 @@ from pathlib import Path
 
 import numpy as np
 
-from aerobat_drake.cli import command
-from aerobat_drake.control.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
-from aerobat_drake.diagram import build_diagram
 from aerobat_drake.config import ConfigError
-from aerobat_drake.flap_cycle import FlapCycleMap, flights_over_frequency, level_flight_trim, stand_flight_trim
+from aerobat_drake.diagram import build_diagram, fly_periodic_orbit
+from aerobat_drake.flight.flap_cycle import FlapCycleMap, flights_over_frequency, level_flight_trim, stand_flight_trim
+from aerobat_drake.flight.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
+from aerobat_drake.flight.periodic_orbit import ORBITS_FILE, orbit_key, orbit_scenario, write_orbits
+from aerobat_drake.flight.trim import trim
+from aerobat_drake.flight.trim_file import TRIM_FILE
 from aerobat_drake.io import write_json_atomically
-from aerobat_drake.scenario import load_scenario
-from aerobat_drake.trim import trim
-from aerobat_drake.trim_file import TRIM_FILE
-
+from aerobat_drake.scenario import FIDELITY_PROFILES, SCENARIO_DIRECTORY, load_scenario, with_fidelity
+from aerobat_drake_scripts.cli import command
 
 POWER_FREQUENCIES = (8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0)
 """The frequencies of the motor's power table (the level flight's lengths held), Hz."""
@@ -54,7 +62,13 @@ def main(argv=None) -> None:
     parser.add_argument("--out", type=Path, default=TRIM_FILE, help="trim JSON file to write")
     parser.add_argument("--model-out", type=Path, default=DEFAULT_FLAP_CYCLE_MODEL_FILE,
                         help="flap-cycle model JSON file to write")
+    parser.add_argument("--orbits", nargs="*", type=Path, default=None, metavar="SCENARIO",
+                        help="only fly the periodic orbits the scenarios read (default: every shipped scenario's) "
+                             f"and write them into {ORBITS_FILE}")
     args = parser.parse_args(argv)
+    if args.orbits is not None:
+        write_periodic_orbits(args.orbits or sorted(SCENARIO_DIRECTORY.glob("*.yaml")))
+        return
     scenario = load_scenario(args.scenario)
     result = trim(scenario.aero, scenario.plant.model, scenario.trim.frequency, scenario.trim.pitch,
                   scenario.trim)
@@ -91,7 +105,7 @@ def main(argv=None) -> None:
                            period=1.0 / frequency, lengths_min=lower, lengths_max=upper,
                            metadata={"generated_by": "aerobat-trim (scripts/trim.py)",
                                      "derivation": "central differences of one flap cycle of the full model "
-                                                   "(aerobat_drake.flap_cycle.linearize) at its periodic flight",
+                                                   "(aerobat_drake.flight.flap_cycle.linearize) at its periodic flight",
                                      "eigenvalue_magnitudes": sorted(np.abs(np.linalg.eigvals(A)).tolist())[::-1]},
                            **throttle)
     model.to_json(args.model_out)
@@ -121,6 +135,22 @@ def main(argv=None) -> None:
           f"{math.degrees(flight.pitch_range[1]):.1f}] deg; map eigenvalues |λ| "
           f"{[round(e, 3) for e in model.metadata['eigenvalue_magnitudes']]}")
     print(f"wrote {args.out} and {args.model_out}")
+
+
+def write_periodic_orbits(files) -> None:
+    """Flies the periodic orbits that each scenario file in `files` reads, in every fidelity profile, and writes
+    them into ORBITS_FILE."""
+    orbits = {}
+    for filename in files:
+        loaded = load_scenario(filename, check_orbits=False)
+        for profile in FIDELITY_PROFILES:
+            scenario = with_fidelity(loaded, profile, check_orbits=False)
+            for field, samples in scenario.periodic_orbits().items():
+                if orbit_key(orbit_scenario(scenario, samples)) not in orbits:
+                    orbit = fly_periodic_orbit(scenario, samples)
+                    orbits[orbit.key] = orbit
+                    print(f"{filename} ({profile}): {field}'s orbit, {samples} samples per {orbit.period:.4g} s cycle")
+    print(f"wrote {write_orbits(orbits.values())}: {len(orbits)} orbits")
 
 
 if __name__ == "__main__":

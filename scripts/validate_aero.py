@@ -6,7 +6,7 @@ Sections (default: panel):
     panel    the plain wing (AR 3.6, 2.5 m/s, 5° incidence) steady and flapping ±30° at 2 Hz, ±15° and ±30° at
              10 Hz, Σ_Aero's variants (the paper's model and its options) against PteraSoftware 5.1.0's
              unsteady ring-vortex lattice method, inviscid; and the panel method's finer run
-             (aerobat_drake/aero_validation.py). Writes validation.json, validation.md (a table per
+             (aerobat_drake/studies/aero_validation.py). Writes validation.json, validation.md (a table per
              variant), lift_histories.png, and caches each panel run in panel_method/ (a rerun flies only
              Σ_Aero; an interrupted run resumes). PteraSoftware is an optional extra
              (pip install -e '.[uvlm]'): without it, panel runs not in the cache end the command with one
@@ -20,10 +20,19 @@ Sections (default: panel):
 import argparse
 from pathlib import Path
 
-from aerobat_drake.aero_validation import (CASES, VARIANTS, ValidationConfig, flight_comparison, flight_markdown,
-                                           markdown_report, option_costs, plot_report, validate)
-from aerobat_drake.cli import command
 from aerobat_drake.io import write_json_atomically, write_with
+from aerobat_drake.studies.aero_validation import (
+    CASES,
+    VARIANTS,
+    ValidationConfig,
+    flight_comparison,
+    flight_markdown,
+    markdown_report,
+    option_costs,
+    plot_report,
+    validate,
+)
+from aerobat_drake_scripts.cli import command
 
 SECTIONS = ("panel", "cost", "flight")
 

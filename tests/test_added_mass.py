@@ -26,8 +26,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from scipy.special import hankel2
 
-from aerobat_drake.aero import AeroConfig, add_indicial_aero, plain_wing_strip_geometry
-from aerobat_drake.aero_harness import PlainWing, PlainWingMotion, fly_plain_wing
+from aerobat_drake.aero.indicial_aero import AeroConfig, add_indicial_aero, plain_wing_strip_geometry
+from aerobat_drake.aero.plain_wing import PlainWing, PlainWingMotion, fly_plain_wing
 
 RHO = 1.225
 SPEED, CHORD = 2.5, 0.1155
@@ -174,8 +174,8 @@ def test_added_mass_of_the_robots_flapping_wings_has_no_mean_over_a_cycle():
     of about the robot's weight)."""
     from pydrake.systems.framework import DiagramBuilder
 
-    from aerobat_drake.aero import IndicialAero, robot_strip_geometry
-    from aerobat_drake.prescribed_motion import ROBOT_BODY_INDEX, PrescribedBodyMotion, PrescribedFlapping
+    from aerobat_drake.aero.indicial_aero import IndicialAero, robot_strip_geometry
+    from aerobat_drake.aero.prescribed_motion import ROBOT_BODY_INDEX, PrescribedBodyMotion, PrescribedFlapping
 
     motion = PrescribedFlapping(V_WB=SpatialVelocity(np.zeros(3), [2.0, 0.0, 0.0]))
     steps = 1000

@@ -12,12 +12,22 @@ from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
-from aerobat_drake.aero import (HIGH_ALPHA_MODELS, AeroConfig, IndicialAero, add_indicial_aero,
-                                plain_wing_strip_geometry, robot_strip_geometry)
-from aerobat_drake.prescribed_motion import (ROBOT_BODY_INDEX, PrescribedBodyMotion, PrescribedFlapping,
-                                             steady_translation)
-from aerobat_drake.benchmark import flapping_aerobat
+from aerobat_drake.aero.indicial_aero import (
+    HIGH_ALPHA_MODELS,
+    AeroConfig,
+    IndicialAero,
+    add_indicial_aero,
+    plain_wing_strip_geometry,
+    robot_strip_geometry,
+)
+from aerobat_drake.aero.prescribed_motion import (
+    ROBOT_BODY_INDEX,
+    PrescribedBodyMotion,
+    PrescribedFlapping,
+    steady_translation,
+)
 from aerobat_drake.config import ConfigError, load_typed
+from aerobat_drake.studies.benchmark import flapping_aerobat
 
 RHO = 1.225
 
@@ -384,7 +394,7 @@ def test_plant_wing_bodies_carry_the_strips_where_the_prescribed_gait_puts_them(
     t = motion.sample_times[37]
     X_WB = RigidTransform(RotationMatrix.MakeYRotation(0.2), [0.1, 0.2, 0.3])
     V_WB = SpatialVelocity(np.zeros(3), [2.0, 0.1, -0.3])
-    from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
+    from aerobat_drake.robot.kinematics import NOMINAL_REGULATOR_LENGTHS
     aerobat.set_posture(plant_context, -math.pi / 2 + 2 * math.pi * 10.0 * t, np.tile(NOMINAL_REGULATOR_LENGTHS, 2),
                         2 * math.pi * 10.0)
     aerobat.set_body_state(plant_context, X_WB, V_WB)
@@ -433,13 +443,13 @@ def test_symmetric_gait_in_the_full_plant_has_no_roll_or_yaw_moment():
 
 def test_strip_forces_sum_to_the_body_wrenches():
     """The per-strip force output (W) sums to the total of the applied spatial forces, on every body."""
-    from pydrake.systems.framework import DiagramBuilder
-
-    from aerobat_drake.aero import AeroConfig, add_indicial_aero
-    from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
-    from aerobat_drake.plant import PlantConfig, add_aerobat
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.multibody.math import SpatialVelocity
+    from pydrake.systems.framework import DiagramBuilder
+
+    from aerobat_drake.aero.indicial_aero import AeroConfig, add_indicial_aero
+    from aerobat_drake.robot.kinematics import NOMINAL_REGULATOR_LENGTHS
+    from aerobat_drake.robot.plant import PlantConfig, add_aerobat
 
     builder = DiagramBuilder()
     aerobat = add_aerobat(builder, PlantConfig())
@@ -464,7 +474,7 @@ def test_stepping_with_the_plant_holds_the_forces_of_the_plant_state_after_each_
     plant step: the forces at the plant's new state and the lag states stepped by RK4 (so the forces of the
     initial state until the first step, then those of each new state), and the lag states follow
     the same ODE as continuous ones to the integrator's accuracy."""
-    from aerobat_drake.benchmark import flapping_aerobat
+    from aerobat_drake.studies.benchmark import flapping_aerobat
 
     simulator, aerobat, aero = flapping_aerobat(with_aero=True)
     assert aero.time_step == aerobat.plant.time_step()
@@ -499,8 +509,8 @@ def test_stepping_every_k_plant_steps_holds_the_forces_and_takes_one_exact_lag_s
     k-th plant step: its forces are held through the plant's next k steps, and its lag states take one RK4
     step of length k·h at the airflow of the plant's state then (exact for the airflow held, to RK4's
     truncation of (kh·|M|)^5/120 ≈ 1e-11 here)."""
-    from scipy.linalg import expm
     from pydrake.systems.analysis import Simulator
+    from scipy.linalg import expm
 
     from aerobat_drake.diagram import build_diagram, set_initial_state
     from aerobat_drake.scenario import Scenario

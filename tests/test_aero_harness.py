@@ -12,9 +12,14 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import Simulator
 
-from aerobat_drake.aero import AeroConfig, IndicialAero, plain_wing_strip_geometry
-from aerobat_drake.aero_harness import (PlainWing, PlainWingMotion, fly_plain_wing, plain_wing_motion,
-                                        plain_wing_strips)
+from aerobat_drake.aero.indicial_aero import AeroConfig, IndicialAero, plain_wing_strip_geometry
+from aerobat_drake.aero.plain_wing import (
+    PlainWing,
+    PlainWingMotion,
+    fly_plain_wing,
+    plain_wing_motion,
+    plain_wing_strips,
+)
 from aerobat_drake.config import ConfigError
 
 RHO = 1.225

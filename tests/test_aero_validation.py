@@ -10,10 +10,18 @@ import sys
 import numpy as np
 import pytest
 
-from aerobat_drake.aero_validation import (CASES, ValidationConfig, cycle_summary, lift_rms_difference,
-                                           option_costs, panel_cache_path, panel_method_available, panel_parameters,
-                                           run_panel_method)
-from aerobat_drake.cli import BAD_INPUT_STATUS
+from aerobat_drake.studies.aero_validation import (
+    CASES,
+    ValidationConfig,
+    cycle_summary,
+    lift_rms_difference,
+    option_costs,
+    panel_cache_path,
+    panel_method_available,
+    panel_parameters,
+    run_panel_method,
+)
+from aerobat_drake_scripts.cli import BAD_INPUT_STATUS
 
 
 def test_cycle_summary_and_rms_difference_of_sinusoids():

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aerobat_drake.analysis import FLIGHT_CRITERIA, body_history, flight_criteria, run_metrics
 from aerobat_drake.control import STATISTICS
 from aerobat_drake.diagram import build_diagram, simulate
-from aerobat_drake.flap_cycle import _SCALES, LONGITUDINAL, FlapCycleMap, periodic_orbit
+from aerobat_drake.flight.flap_cycle import _SCALES, LONGITUDINAL, FlapCycleMap, periodic_orbit
+from aerobat_drake.flight.trim_file import TRIM_FILE
+from aerobat_drake.outputs.metrics import FLIGHT_CRITERIA, flight_criteria, run_metrics
 from aerobat_drake.scenario import Scenario, load_scenario
-from aerobat_drake.trim_file import TRIM_FILE
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -94,7 +94,7 @@ def test_short_closed_loop_stays_assembled_and_finite(short_run):
     handles, logs, metrics = short_run
     assert metrics["loop_closure_max_gap_m"] < 1e-4
     assert np.all(np.isfinite(logs["plant_state"].data()))
-    body = body_history(handles, logs["plant_state"].data())
+    body = handles.aerobat.body_history(logs["plant_state"].data())
     assert np.all(np.abs(body.w_WB) < 200.0)  # rad/s: no blow-up
 
 
@@ -125,7 +125,7 @@ def test_full_banking_turn_flies_the_bank(full_run):
     the turn toward the bank, a working controller and a closed linkage (analysis.FLIGHT_CRITERIA)."""
     handles, logs, metrics = full_run
     assert metrics["duration_s"] == pytest.approx(5.0, abs=2e-3)
-    body = body_history(handles, logs["plant_state"].data())
+    body = handles.aerobat.body_history(logs["plant_state"].data())
     assert metrics["max_abs_roll_deg"] == pytest.approx(np.degrees(np.max(np.abs(body.roll_pitch_yaw[:, 0]))))
     assert_meets(metrics, MET_CRITERIA)
 
@@ -165,11 +165,12 @@ def test_roll_stand_tracks_the_bank_with_an_asymmetric_gait(roll_stand_run):
 def test_roll_stand_holds_everything_but_roll(roll_stand_run):
     """The gimbal's pivot (the robot's mean centre of mass, a fixed point of B) stays at the world origin;
     pitch and yaw stay at the stand's."""
-    from aerobat_drake.plant import mean_center_of_mass_B
     from pydrake.math import RollPitchYaw
 
+    from aerobat_drake.robot.plant import mean_center_of_mass_B
+
     handles, logs, _ = roll_stand_run
-    body = body_history(handles, logs["plant_state"].data())
+    body = handles.aerobat.body_history(logs["plant_state"].data())
     pivot_B = np.asarray(mean_center_of_mass_B(handles.scenario.plant.model))
     pivot_W = np.array([p + RollPitchYaw(rpy).ToRotationMatrix().matrix() @ pivot_B
                         for p, rpy in zip(body.p_WB, body.roll_pitch_yaw)])
@@ -189,7 +190,7 @@ def test_pitch_stand_holds_ten_degrees_nose_up_and_tracks_five_degree_steps():
     handles, logs, metrics = run(load_scenario(SCENARIOS / "pitch_gimbal.yaml"))
     assert metrics["mpc"]["failures"] == 0
     t = logs["plant_state"].sample_times()
-    pitch = np.degrees(body_history(handles, logs["plant_state"].data()).roll_pitch_yaw[:, 1])
+    pitch = np.degrees(handles.aerobat.body_history(logs["plant_state"].data()).roll_pitch_yaw[:, 1])
     assert np.all(np.abs(pitch) < 60.0)
     hold = (t >= 0.3) & (t < 1.0)
     assert abs(pitch[hold].mean() - (-10.0)) <= 3.0

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from aerobat_drake.benchmark import REPORT_KEYS, benchmark_report, flatten_report, median_over
+from aerobat_drake.studies.benchmark import REPORT_KEYS, benchmark_report, flatten_report, median_over
 from aerobat_drake_scripts.benchmark import main
 
 
@@ -59,7 +59,7 @@ def test_bad_settings_are_named():
 def test_plant_step_study_flies_each_step_and_the_rolled_start(tmp_path):
     """The plant-step section (not in the default run): one flight per plant step and the noise flight,
     each with the metrics it compares and a finite wall time."""
-    from aerobat_drake.benchmark import PLANT_STEP_METRICS, PLANT_STEPS
+    from aerobat_drake.studies.benchmark import PLANT_STEP_METRICS, PLANT_STEPS
 
     report = benchmark_report(quick=True, sections=["plant_step"])
     rows = report["plant_step"]

@@ -11,12 +11,12 @@ from pathlib import Path
 import pytest
 from pydrake.common.yaml import yaml_dump_typed
 
-import aerobat_drake.campaign as campaign_module
-from aerobat_drake.campaign import campaign_client, fly, flight_file, run_campaign
-from aerobat_drake.campaign_file import SEED_FIELDS, load_campaign
+import aerobat_drake.studies.campaign as campaign_module
 from aerobat_drake.diagram import SimulationDiverged
 from aerobat_drake.io import write_json_atomically
 from aerobat_drake.scenario import Scenario, load_scenario
+from aerobat_drake.studies.campaign import campaign_client, flight_file, fly, run_campaign
+from aerobat_drake.studies.campaign_file import SEED_FIELDS, load_campaign
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "campaigns" / "smoke.yaml"

@@ -106,7 +106,6 @@ TRACKING_WINDOW_S = (0.3, 0.9)
 def _roll_step_rms(controller) -> float:
     """The RMS roll error (rad) over TRACKING_WINDOW_S of the default free flight's trimmed start flown by
     `controller` (a ControllerChoice; None: the default cycle MPC) towards a roll step of ROLL_STEP."""
-    from aerobat_drake.analysis import body_history
     from aerobat_drake.diagram import build_diagram, simulate
 
     scenario = Scenario(duration=DURATION_S)
@@ -116,7 +115,7 @@ def _roll_step_rms(controller) -> float:
     handles = build_diagram(scenario)
     context = simulate(handles).simulator.get_context()
     log = handles.loggers["plant_state"].FindLog(context)
-    t, roll = log.sample_times(), body_history(handles, log.data()).roll_pitch_yaw[:, 0]
+    t, roll = log.sample_times(), handles.aerobat.body_history(log.data()).roll_pitch_yaw[:, 0]
     window = (t >= TRACKING_WINDOW_S[0]) & (t < TRACKING_WINDOW_S[1])
     return float(np.sqrt(np.mean((roll[window] - ROLL_STEP) ** 2)))
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from aerobat_drake.cli import BAD_INPUT_STATUS, command
 from aerobat_drake.config import ConfigError
 from aerobat_drake_scripts import banking_turn, campaign, flap, identify_prediction_model, trim
+from aerobat_drake_scripts.cli import BAD_INPUT_STATUS, command
 
 SCENARIO_SCRIPTS = {"aerobat-banking-turn": banking_turn, "aerobat-flap": flap, "aerobat-trim": trim}
 

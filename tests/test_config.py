@@ -16,8 +16,8 @@ def test_shipped_scenarios_load(path):
 
 
 def test_defaults_are_the_papers_values():
-    from aerobat_drake.generator import GeneratorConfig
-    from aerobat_drake.trim_file import free_flight
+    from aerobat_drake.flight.trim_file import free_flight
+    from aerobat_drake.robot.generator import GeneratorConfig
 
     scenario = load_scenario(data="{}")
     assert GeneratorConfig().frequency == 10.0  # the paper's; the default flight starts at the level trim's
@@ -104,7 +104,7 @@ def test_banking_turn_file_is_the_code_default():
 def test_default_initial_condition_and_pitch_are_the_trim_files_free_flight():
     import json
 
-    from aerobat_drake.trim_file import TRIM_FILE
+    from aerobat_drake.flight.trim_file import TRIM_FILE
 
     flight = json.loads(TRIM_FILE.read_text())["free_flight"]
     scenario = Scenario()

@@ -16,16 +16,17 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain
+from test_prediction import strip_prediction_model
 
 from aerobat_drake.config import ConfigError, load_typed
 from aerobat_drake.control import (
     LENGTHS_NOMINAL,
     NUM_STATES,
     STATISTICS,
+    Collocation,
     CollocationController,
     CollocationProgram,
     CollocationSQP,
-    Collocation,
     MomentMap,
     PredictionModel,
     PredictionSystem,
@@ -37,8 +38,7 @@ from aerobat_drake.control import (
 from aerobat_drake.control.collocation import _COMMAND_SCALE, _STATE_SCALE, _linearize
 from aerobat_drake.control.controller_config import TRACKED
 from aerobat_drake.control.state import LENGTHS
-from aerobat_drake.regulators import RegulatorConfig
-from test_prediction import strip_prediction_model
+from aerobat_drake.robot.regulators import RegulatorConfig
 
 PITCH_REF = math.radians(-10.0)
 

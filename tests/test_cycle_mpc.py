@@ -10,8 +10,8 @@ import pytest
 
 from aerobat_drake.config import ConfigError, load_typed
 from aerobat_drake.control import STATISTICS
-from aerobat_drake.control.cycle_mpc import CycleMPCController, CycleMPC, CycleMPCProgram
-from aerobat_drake.control.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
+from aerobat_drake.control.cycle_mpc import CycleMPC, CycleMPCController, CycleMPCProgram
+from aerobat_drake.flight.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
 
 LOWER = np.array([5.877e-3, 9.792e-3, 8.759e-3] * 2)
 UPPER = np.array([20.13e-3, 18.428e-3, 11.655e-3] * 2)
@@ -116,9 +116,9 @@ def test_shipped_model_predicts_one_wing_beat_of_the_full_model():
     change that is at least 10 % of the largest one (the rest to 5 % of the largest). (A differential
     command would show its second-order pitch response, a symmetric effect the linear map does not carry.)"""
     from aerobat_drake.diagram import build_diagram
-    from aerobat_drake.flap_cycle import FlapCycleMap
+    from aerobat_drake.flight.flap_cycle import FlapCycleMap
+    from aerobat_drake.flight.trim_file import TRIM_FILE
     from aerobat_drake.scenario import Scenario
-    from aerobat_drake.trim_file import TRIM_FILE
 
     model = FlapCycleModel.load()
     flight = json.loads(TRIM_FILE.read_text())["free_flight"]
@@ -201,7 +201,7 @@ def test_the_throttled_program_solves_its_stated_problem_with_the_altitude_and_t
     x, the altitude above its reference (accumulating the periodic flight's climb Δz* every cycle), the
     actuators; weights on the lengths and the frequency apart. The frequency's per-cycle bound is left
     inactive (small offsets)."""
-    from aerobat_drake.generator import GeneratorConfig
+    from aerobat_drake.robot.generator import GeneratorConfig
 
     model = toy_throttle_model()
     config = CycleMPC(horizon=3)
@@ -248,7 +248,7 @@ def test_the_throttled_program_solves_its_stated_problem_with_the_altitude_and_t
 
 @pytest.mark.parametrize("altitude_error", [-5.0, 5.0])
 def test_the_throttle_moves_no_faster_than_the_generator_ramps_and_stays_in_its_range(altitude_error):
-    from aerobat_drake.generator import GeneratorConfig
+    from aerobat_drake.robot.generator import GeneratorConfig
 
     model = toy_throttle_model()
     generator = GeneratorConfig(frequency=12.0, frequency_range=[10.0, 14.0], max_frequency_rate=6.0)
@@ -272,7 +272,7 @@ def test_a_throttled_controller_solves_once_per_turn_of_the_crank():
     from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
 
-    from aerobat_drake.generator import GeneratorConfig
+    from aerobat_drake.robot.generator import GeneratorConfig
 
     model = toy_throttle_model()
     generator = GeneratorConfig(frequency=12.0)

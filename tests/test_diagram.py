@@ -5,7 +5,7 @@ import pytest
 
 import aerobat_drake.diagram as diagram_module
 from aerobat_drake.diagram import SimulationDiverged, build_diagram, simulate
-from aerobat_drake.plant import PlantConfig
+from aerobat_drake.robot.plant import PlantConfig
 from aerobat_drake.scenario import Scenario
 
 

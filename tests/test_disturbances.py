@@ -3,6 +3,7 @@ filters' analytic spectra and variances, a stuck regulator that stays put in clo
 controller commands it, seeded sensor noise, and model error that changes the plant and not the
 controller's model."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,14 +13,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from aerobat_drake.analysis import run_metrics
-from aerobat_drake.control.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
+from aerobat_drake.aero.wind import DisturbanceConfig, GustConfig, TurbulenceConfig, WindSource, dryden_turbulence
 from aerobat_drake.diagram import build_diagram, set_initial_state, simulate
-from aerobat_drake.disturbances import (DisturbanceConfig, GustConfig, TurbulenceConfig, WindSource,
-                                        dryden_turbulence)
-from aerobat_drake.plant import REGULATOR_NAMES
+from aerobat_drake.flight.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, FlapCycleModel
+from aerobat_drake.outputs.metrics import run_metrics
+from aerobat_drake.robot.plant import REGULATOR_NAMES
 from aerobat_drake.scenario import ModelErrorConfig, Scenario, load_scenario
-from aerobat_drake.sensors import SensorNoise, SensorNoiseConfig
+from aerobat_drake.sensing.body_sensor import SensorNoise, SensorNoiseConfig
 
 
 def sampled_output(system, period, samples):
@@ -57,8 +57,8 @@ def test_with_a_gust_the_aerodynamics_and_the_sensor_read_the_wind_source():
     aerodynamics and the body sensor's air velocity (which includes the gust, as an airspeed sensor's)."""
     plain = build_diagram(Scenario(duration=0.1))
     assert plain.diagram.HasInputPort("wind_velocity_W") and not plain.diagram.HasOutputPort("wind_velocity_W")
-    scenario = Scenario(duration=0.1, wind=[0.3, -0.2, 0.1],
-                        disturbances=DisturbanceConfig(turbulence=TurbulenceConfig(intensities=[0.5, 0.5, 0.5])))
+    turbulence = dataclasses.replace(Scenario().disturbances.turbulence, intensities=[0.5, 0.5, 0.5])
+    scenario = Scenario(duration=0.1, wind=[0.3, -0.2, 0.1], disturbances=DisturbanceConfig(turbulence=turbulence))
     handles = build_diagram(scenario)
     assert not handles.diagram.HasInputPort("wind_velocity_W")
     context = handles.diagram.CreateDefaultContext()

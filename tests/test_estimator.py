@@ -16,8 +16,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from aerobat_drake.estimator import EstimatorConfig, InertialEstimator, rpy_jacobian
-from aerobat_drake.imu import AirspeedConfig, AirspeedSensor, ImuConfig, ImuSampler
+from aerobat_drake.sensing.estimator import EstimatorConfig, InertialEstimator, rpy_jacobian
+from aerobat_drake.sensing.imu import AirspeedConfig, AirspeedSensor, ImuConfig, ImuSampler
 
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
 FLAP = 2 * math.pi * 10.0

@@ -7,8 +7,7 @@ import pytest
 import yaml
 
 from aerobat_drake.config import ConfigError
-from aerobat_drake.fidelity import FIDELITY_PROFILES, with_fidelity
-from aerobat_drake.scenario import Scenario, load_scenario
+from aerobat_drake.scenario import FIDELITY_PROFILES, Scenario, load_scenario, with_fidelity
 
 
 def flatten(data: dict, prefix: str = "") -> dict:
@@ -61,7 +60,7 @@ def test_an_unknown_profile_is_named():
 
 
 def test_campaigns_fly_the_fast_profile_unless_told_and_record_it(tmp_path):
-    from aerobat_drake.campaign_file import DEFAULT_FIDELITY, load_campaign
+    from aerobat_drake.studies.campaign_file import DEFAULT_FIDELITY, load_campaign
 
     assert DEFAULT_FIDELITY == "fast"
     path = tmp_path / "campaign.yaml"
@@ -77,7 +76,7 @@ def test_campaigns_fly_the_fast_profile_unless_told_and_record_it(tmp_path):
 
 
 def test_differences_are_judged_against_each_tolerance():
-    from aerobat_drake.fidelity_study import TOLERANCES, differences
+    from aerobat_drake.studies.fidelity_study import TOLERANCES, differences
 
     paper = {name: 1.0 for name in TOLERANCES} | {"loop_closure_max_gap_m": 2e-6}
     close = {name: 1.0 + 0.9 * tolerance for name, tolerance in TOLERANCES.items()} | {"loop_closure_max_gap_m": 3e-6}
@@ -91,7 +90,7 @@ def test_differences_are_judged_against_each_tolerance():
 def test_a_course_is_compared_modulo_a_turn():
     """A stand's course sits at ±180° (its heading is fixed, the sign is round-off): 179.99° and −179.99°
     are 0.02° apart, not 359.98°."""
-    from aerobat_drake.fidelity_study import TOLERANCES, differences
+    from aerobat_drake.studies.fidelity_study import TOLERANCES, differences
 
     paper = {name: 0.0 for name in TOLERANCES} | {"course_change_deg": -179.99, "loop_closure_max_gap_m": 1e-6}
     fast = dict(paper, course_change_deg=179.99)
@@ -102,8 +101,8 @@ def test_a_course_is_compared_modulo_a_turn():
 
 def test_the_study_reports_each_profiles_speed_and_differences_and_draws_the_sweep(tmp_path):
     """On tiny flights (their metrics mean nothing here): the report's keys, finite speeds, the plot."""
-    from aerobat_drake.fidelity_study import compare_profiles, fidelity_sweep
-    from aerobat_drake.plotting import plot_error_against_speed
+    from aerobat_drake.outputs.plotting import plot_error_against_speed
+    from aerobat_drake.studies.fidelity_study import TOLERANCES, compare_profiles, fidelity_sweep
 
     report = compare_profiles(repeats=1, duration=0.05, flights=("free_flight",))
     assert report["paper"]["wall_per_sim_s"] > 0 and math.isfinite(report["fast"]["speedup_vs_paper"])
@@ -112,5 +111,5 @@ def test_the_study_reports_each_profiles_speed_and_differences_and_draws_the_swe
     sweep = fidelity_sweep(duration=0.05, sweep=[{"aero": {"update_period": 5e-4}},
                                                  {"plant": {"time_step": 2e-4}, "aero": {"update_period": 1e-3}}])
     assert len(sweep["points"]) == 2 and all(p["speedup_vs_paper"] > 0 for p in sweep["points"])
-    plot_error_against_speed(sweep, tmp_path / "sweep.png")
+    plot_error_against_speed(sweep, TOLERANCES, tmp_path / "sweep.png")
     assert (tmp_path / "sweep.png").read_bytes()[:4] == b"\x89PNG"

@@ -8,7 +8,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from aerobat_drake.config import ConfigError
-from aerobat_drake.generator import Generator, GeneratorConfig
+from aerobat_drake.robot.generator import Generator, GeneratorConfig
 
 
 def run(config: GeneratorConfig, command: float | None, times):

@@ -7,10 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from aerobat_drake.analysis import body_history
+from aerobat_drake.control.guidance.law import GRAVITY, Guidance, GuidanceConfig, guidance_step
+from aerobat_drake.control.guidance.paths import Circle, Waypoints
 from aerobat_drake.diagram import build_diagram, simulate
-from aerobat_drake.guidance import GRAVITY, Guidance, GuidanceConfig, guidance_step
-from aerobat_drake.paths import Circle, Waypoints
 from aerobat_drake.scenario import load_scenario
 
 ROUND_OFF = 1e-12
@@ -150,7 +149,7 @@ def test_a_short_closed_loop_captures_a_straight_leg_offset_by_half_a_metre():
     result = simulate(handles)
     context = result.simulator.get_context()
     logs = {name: logger.FindLog(context) for name, logger in handles.loggers.items()}
-    body = body_history(handles, logs["plant_state"].data())
+    body = handles.aerobat.body_history(logs["plant_state"].data())
     _, e = scenario.path.geometry().track(body.p_WB)
     roll_command = logs["reference"].data()[0]
     assert e[0] == pytest.approx(0.5)

@@ -12,12 +12,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from aerobat_drake.analysis import run_metrics
 from aerobat_drake.config import ConfigError
 from aerobat_drake.diagram import build_diagram, simulate
-from aerobat_drake.imu import AirspeedConfig, AirspeedSensor, ImuConfig, ImuSampler, add_imu
-from aerobat_drake.plant import PlantConfig, add_aerobat
+from aerobat_drake.outputs.metrics import run_metrics
+from aerobat_drake.robot.plant import PlantConfig, add_aerobat
 from aerobat_drake.scenario import Scenario, load_scenario
+from aerobat_drake.sensing.imu import AirspeedConfig, AirspeedSensor, ImuConfig, ImuSampler, add_imu
 
 IMU_SCENARIO = "scenarios/banking_turn_imu.yaml"
 

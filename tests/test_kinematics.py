@@ -5,8 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from aerobat_drake.kinematics import (_NEWTON_TOL, NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES, armwing_rates,
-                                      loop_jacobians, loop_residual, solve_armwing, sweep_crank_cycle)
+from aerobat_drake.robot.kinematics import (
+    _NEWTON_TOL,
+    NOMINAL_REGULATOR_LENGTHS,
+    REGULATOR_STROKES,
+    armwing_rates,
+    loop_jacobians,
+    loop_residual,
+    solve_armwing,
+    sweep_crank_cycle,
+)
 
 
 def smallest_singular_value(pose) -> float:
@@ -102,7 +110,7 @@ def test_lengths_outside_the_stroke_are_named():
 def test_a_linkage_that_cannot_assemble_is_reported():
     import dataclasses
 
-    from aerobat_drake.kinematics import ArmwingGeometry
+    from aerobat_drake.robot.kinematics import ArmwingGeometry
 
     short_coupler = dataclasses.replace(ArmwingGeometry(), l2a=10e-3)
     with pytest.raises(ValueError, match="cannot assemble"):

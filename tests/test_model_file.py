@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 
-from aerobat_drake.model_file import MODELS_DIR, ModelConfig, aerobat_sdf, membrane_meshes
-from aerobat_drake.plant import PlantConfig, add_aerobat
+from aerobat_drake.robot.model_file import MODELS_DIR, ModelConfig, aerobat_sdf, membrane_meshes
+from aerobat_drake.robot.plant import PlantConfig, add_aerobat
 
 
 def test_committed_model_matches_the_generator():

@@ -5,8 +5,8 @@ motor's mean power in vacuum): an energy balance, the kinetic and potential ener
 import numpy as np
 from pydrake.multibody.tree import BodyIndex
 
-from aerobat_drake.analysis import motor_power
 from aerobat_drake.diagram import build_diagram, simulate
+from aerobat_drake.outputs.metrics import motor_power
 from aerobat_drake.scenario import load_scenario
 
 

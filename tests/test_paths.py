@@ -5,15 +5,14 @@ import math
 
 import numpy as np
 import pytest
-
 from pydrake.geometry import Meshcat, MeshcatParams
 
 from aerobat_drake.config import ConfigError
-from aerobat_drake.guidance import GRAVITY, GuidanceConfig
-from aerobat_drake.paths import Circle, FigureEight, Waypoints
-from aerobat_drake.plotting import plot_path_tracking, plot_top_view
+from aerobat_drake.control.guidance.law import GuidanceConfig
+from aerobat_drake.control.guidance.paths import Circle, FigureEight, Waypoints
+from aerobat_drake.outputs.plotting import plot_path_tracking, plot_top_view
+from aerobat_drake.outputs.replay import PATH_LINE, ReplayVisualizers, VisualizationConfig, save_replay
 from aerobat_drake.scenario import load_scenario
-from aerobat_drake.visualization import PATH_LINE, ReplayVisualizers, VisualizationConfig, save_replay
 
 ROUND_OFF = 1e-9
 """Positions and arc lengths built leg by leg from sines and cosines agree to round-off, m (or rad)."""

@@ -7,12 +7,12 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.framework import DiagramBuilder
 
-from aerobat_drake.aero import AeroConfig, add_indicial_aero
+from aerobat_drake.aero.indicial_aero import AeroConfig, add_indicial_aero
 from aerobat_drake.config import ConfigError, load_typed, validate
-from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS
-from aerobat_drake.model_file import ModelConfig, membrane_meshes, membrane_mesh_name
-from aerobat_drake.planform import SegmentPlanform, WingPlanform
-from aerobat_drake.plant import PlantConfig, add_aerobat
+from aerobat_drake.robot.kinematics import NOMINAL_REGULATOR_LENGTHS
+from aerobat_drake.robot.model_file import ModelConfig, membrane_mesh_name, membrane_meshes
+from aerobat_drake.robot.planform import SegmentPlanform, WingPlanform
+from aerobat_drake.robot.plant import PlantConfig, add_aerobat
 
 MM = 1e-3
 # AEROBAT.md, "Aerodynamics" and "Wing layout and lift law as the group coded them" (rounded to 0.1 mm).

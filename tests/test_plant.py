@@ -5,11 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from aerobat_drake.analysis import max_loop_closure_gap
 from aerobat_drake.diagram import build_diagram, simulate
-from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES, solve_armwing
-from aerobat_drake.generator import GeneratorConfig
-from aerobat_drake.plant import PlantConfig
+from aerobat_drake.robot.generator import GeneratorConfig
+from aerobat_drake.robot.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES, solve_armwing
+from aerobat_drake.robot.plant import PlantConfig
 from aerobat_drake.scenario import InitialCondition, Scenario
 
 NOMINAL = list(np.tile(NOMINAL_REGULATOR_LENGTHS, 2))
@@ -43,7 +42,7 @@ def test_loop_closure_gaps_stay_below_1e_5_m(nominal_flapping):
     handles, log = nominal_flapping
     # SAP's loop-closure constraints are compliant: the gap is the discretisation's under the linkage's loads
     # (measured 2.7e-6 m at the 1e-4 s step), not round-off (Drake's arithmetic does not use OpenBLAS).
-    assert max_loop_closure_gap(handles, log.data()) < 1e-5
+    assert handles.aerobat.max_loop_closure_gap(log.data()) < 1e-5
 
 
 def test_nominal_shoulder_and_elbow_ranges_match_the_reference(nominal_flapping):
@@ -163,7 +162,7 @@ def test_a_stand_holds_the_robots_centre_of_mass_and_frees_only_its_axes(mount):
     from pydrake.math import RollPitchYaw
 
     from aerobat_drake.diagram import build_diagram, simulate
-    from aerobat_drake.plant import mean_center_of_mass_B
+    from aerobat_drake.robot.plant import mean_center_of_mass_B
     from aerobat_drake.scenario import load_scenario
 
     scenario = load_scenario(data=f"""

@@ -8,11 +8,16 @@ import pytest
 from matplotlib.patches import Polygon
 from matplotlib.quiver import Quiver
 
-from aerobat_drake.analysis import body_history, wing_angle_history
 from aerobat_drake.diagram import build_diagram, simulate
-from aerobat_drake.plotting import (PITCH_LABEL, planform_outline, plot_frontal_snapshots, plot_states,
-                                    plot_top_view, plot_wing_angles)
-from aerobat_drake.planform import WingPlanform
+from aerobat_drake.outputs.plotting import (
+    PITCH_LABEL,
+    planform_outline,
+    plot_frontal_snapshots,
+    plot_states,
+    plot_top_view,
+    plot_wing_angles,
+)
+from aerobat_drake.robot.planform import WingPlanform
 from aerobat_drake.scenario import InitialCondition, Scenario
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -177,7 +182,7 @@ def run():
 def test_every_figure_renders_to_png_from_a_real_run(run, tmp_path):
     handles, logs = run
     times = logs["plant_state"].sample_times()
-    body = body_history(handles, logs["plant_state"].data())
+    body = handles.aerobat.body_history(logs["plant_state"].data())
     paths = {
         "top": tmp_path / "top_view.png", "states": tmp_path / "states.png",
         "frontal": tmp_path / "frontal.png", "wings": tmp_path / "wing_angles.png",
@@ -188,7 +193,7 @@ def test_every_figure_renders_to_png_from_a_real_run(run, tmp_path):
     frontal = plot_frontal_snapshots(times, logs["strip_bound_vortex_W"].data().T, logs["strip_force_W"].data().T,
                                      body.p_WB, body.roll_pitch_yaw, np.linspace(0.0, 0.05, 8),
                                      path=paths["frontal"])
-    plot_wing_angles(times, wing_angle_history(handles, logs["plant_state"].data()),
+    plot_wing_angles(times, handles.aerobat.wing_angle_history(logs["plant_state"].data()),
                      logs["regulator_state"].data()[:6].T, path=paths["wings"])
     for path in paths.values():
         assert path.read_bytes()[:8] == PNG_SIGNATURE

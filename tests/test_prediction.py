@@ -20,8 +20,6 @@ from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoD
 from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from aerobat_drake.generator import GeneratorConfig
-from aerobat_drake.kinematics import REGULATOR_STROKES, ArmwingGeometry, armwing_rates, solve_armwing
 from aerobat_drake.control import (
     DEFAULT_MODEL_FILE,
     FORMAT_VERSION,
@@ -29,17 +27,19 @@ from aerobat_drake.control import (
     NUM_INTERACTIONS,
     NUM_MOMENT_INPUTS,
     NUM_STATES,
+    LengthSplines,
     MomentMap,
     PredictionModel,
     PredictionSystem,
     PredictionSystem_,
-    LengthSplines,
     fit_moment_map,
     fit_moment_map_on_grid,
     fourier_basis,
 )
 from aerobat_drake.control.identification import IdentificationConfig, interaction_limits, length_levels, sample_points
-from aerobat_drake.regulators import RegulatorConfig
+from aerobat_drake.robot.generator import GeneratorConfig
+from aerobat_drake.robot.kinematics import REGULATOR_STROKES, ArmwingGeometry, armwing_rates, solve_armwing
+from aerobat_drake.robot.regulators import RegulatorConfig
 
 # ---------------------------------------------------------------- the strip-model fixture
 
@@ -456,12 +456,12 @@ def test_flight_cycle_moments_vanish_on_the_periodic_flight_and_follow_the_flap_
     flap-cycle map's B_held gives."""
     import json
 
-    from aerobat_drake.control.flap_cycle_model import FlapCycleModel
     from aerobat_drake.control.identification import FlightCycleMoments
     from aerobat_drake.diagram import build_diagram
-    from aerobat_drake.flap_cycle import FlapCycleMap, PeriodicFlight
+    from aerobat_drake.flight.flap_cycle import FlapCycleMap, PeriodicFlight
+    from aerobat_drake.flight.flap_cycle_model import FlapCycleModel
+    from aerobat_drake.flight.trim_file import TRIM_FILE
     from aerobat_drake.scenario import Scenario
-    from aerobat_drake.trim_file import TRIM_FILE
 
     data = json.loads(TRIM_FILE.read_text())["free_flight"]
     flight = PeriodicFlight(state=np.array(data["state"]), regulator_lengths=np.array(data["regulator_lengths"]),

@@ -10,9 +10,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from aerobat_drake.diagram import build_diagram, simulate
-from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
-from aerobat_drake.plant import PlantConfig
-from aerobat_drake.regulators import RegulatorActuators, RegulatorConfig, RegulatorFaultConfig
+from aerobat_drake.robot.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
+from aerobat_drake.robot.plant import PlantConfig
+from aerobat_drake.robot.regulators import RegulatorActuators, RegulatorConfig, RegulatorFaultConfig
 from aerobat_drake.scenario import InitialCondition, Scenario
 
 NOMINAL = np.tile(NOMINAL_REGULATOR_LENGTHS, 2)

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from aerobat_drake.reference import ReferenceConfig, make_reference_source
-from aerobat_drake.sensors import CycleMeanFilter
+from aerobat_drake.control.reference import ReferenceConfig, make_reference_source
+from aerobat_drake.sensing.body_sensor import CycleMeanFilter
 
 T, DT = 0.1, 0.005
 

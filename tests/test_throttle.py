@@ -4,7 +4,6 @@ or change the altitude."""
 import numpy as np
 import pytest
 
-from aerobat_drake.analysis import body_history
 from aerobat_drake.diagram import build_diagram, simulate
 from aerobat_drake.scenario import Scenario
 
@@ -38,7 +37,7 @@ def test_the_altitude_follows_the_way_it_is_asked(flights):
     for target, (handles, logs) in flights.items():
         t = logs["plant_state"].sample_times()
         last_beat = t >= t[-1] - 1.0 / handles.scenario.generator.frequency
-        altitude[target] = body_history(handles, logs["plant_state"].data()).p_WB[last_beat, 2].mean()
+        altitude[target] = handles.aerobat.body_history(logs["plant_state"].data()).p_WB[last_beat, 2].mean()
     assert altitude[-1.0] < altitude[0.0] < altitude[1.0]
 
 

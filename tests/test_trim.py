@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from aerobat_drake.aero import AeroConfig, periodic_lag_response
-from aerobat_drake.prescribed_motion import PrescribedFlapping
-from aerobat_drake.trim import cycle_average
+from aerobat_drake.aero.indicial_aero import AeroConfig, periodic_lag_response
+from aerobat_drake.aero.prescribed_motion import PrescribedFlapping
+from aerobat_drake.flight.trim import cycle_average
 
 
 def test_periodic_lag_response_of_a_forced_first_order_lag():
@@ -43,10 +43,10 @@ def test_committed_cycle_averaged_trim_is_level_flight_at_the_papers_pitch():
     unaccelerated flight within the tolerance at the paper's −10° pitch, every regulator inside its stroke."""
     import json
 
-    from aerobat_drake.kinematics import REGULATOR_STROKES
-    from aerobat_drake.model_file import ModelConfig
-    from aerobat_drake.trim import GRAVITY, TrimConfig, trim_residuals
-    from aerobat_drake.trim_file import TRIM_FILE
+    from aerobat_drake.flight.trim import GRAVITY, TrimConfig, trim_residuals
+    from aerobat_drake.flight.trim_file import TRIM_FILE
+    from aerobat_drake.robot.kinematics import REGULATOR_STROKES
+    from aerobat_drake.robot.model_file import ModelConfig
 
     data = json.loads(TRIM_FILE.read_text())
     config = TrimConfig()

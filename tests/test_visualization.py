@@ -6,7 +6,6 @@ import base64
 import math
 import re
 import struct
-import types
 
 import numpy as np
 import pytest
@@ -18,16 +17,25 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain, Multiplexer
 
-from aerobat_drake.aero import add_indicial_aero
-from aerobat_drake.analysis import body_history
+from aerobat_drake.aero.indicial_aero import add_indicial_aero
 from aerobat_drake.config import ConfigError, validate
-from aerobat_drake.generator import Generator
-from aerobat_drake.plant import WING_BODIES, add_aerobat
-from aerobat_drake.regulators import RegulatorActuators
+from aerobat_drake.outputs.replay import (
+    FOLLOWED_SCENE_PATHS,
+    FORCE_ARROW_PREFIX,
+    MIN_ARROW_LENGTH,
+    TRAIL_PATH,
+    ForceArrowVisualizer,
+    ReplayVisualizers,
+    VisualizationConfig,
+    add_visualization,
+    arrow_pose,
+    quarter_chord_points,
+    save_replay,
+)
+from aerobat_drake.robot.generator import Generator
+from aerobat_drake.robot.plant import WING_BODIES, add_aerobat
+from aerobat_drake.robot.regulators import RegulatorActuators
 from aerobat_drake.scenario import InitialCondition, Scenario
-from aerobat_drake.visualization import (FOLLOWED_SCENE_PATHS, FORCE_ARROW_PREFIX, MIN_ARROW_LENGTH, TRAIL_PATH,
-                                         ForceArrowVisualizer, ReplayVisualizers, VisualizationConfig,
-                                         add_visualization, arrow_pose, quarter_chord_points, save_replay)
 
 
 # ----- a minimal MessagePack reader for the messages that Meshcat embeds in its StaticHtml
@@ -200,7 +208,7 @@ def _free_flight(meshcat: Meshcat, config: VisualizationConfig):
     simulator.AdvanceTo(DURATION)
     data = {name: logger.FindLog(root) for name, logger in logs.items()}
     out = {name: (log.sample_times(), log.data()) for name, log in data.items()}
-    out["p_WB"] = (out["plant_state"][0], body_history(types.SimpleNamespace(aerobat=aerobat), out["plant_state"][1]).p_WB)
+    out["p_WB"] = (out["plant_state"][0], aerobat.body_history(out["plant_state"][1]).p_WB)
     return visualizers, aero, out
 
 

@@ -8,11 +8,23 @@ import math
 import numpy as np
 import pytest
 
+from aerobat_drake.aero.wake import (
+    BOUND,
+    CORE_MODELS,
+    SHED,
+    STARTING,
+    TRAILING,
+    WakeConfig,
+    WakeHistory,
+    build_lattice,
+    frontal_plane,
+    induced_velocity,
+    synthetic_flapping_history,
+    vorticity,
+    vorticity_frame,
+)
 from aerobat_drake.config import ConfigError, load_typed
-from aerobat_drake.plotting import plot_vorticity_phase_maps
-from aerobat_drake.wake import (
-    BOUND, CORE_MODELS, SHED, STARTING, TRAILING, WakeConfig, WakeHistory, build_lattice, frontal_plane,
-    induced_velocity, synthetic_flapping_history, vorticity, vorticity_frame)
+from aerobat_drake.outputs.plotting import plot_vorticity_phase_maps
 
 ALPHA_LAMB_OSEEN = 1.25643  # Lamb–Oseen: radius of peak swirl r_c = sqrt(4 ν t · 1.25643)
 

@@ -1,5 +1,5 @@
 """The controllers of the regulators, one file per part: the paper's collocation controller (Section IV)
-with its prediction model, and the cycle MPC on the full model's flap-cycle map.
+with its prediction model, and the cycle MPC on the full model's flap-cycle map (flight.flap_cycle_model).
 
 - ``ports.py``: the port contract every controller keeps (``RegulatorController``, ``check_controller_ports``)
   and the layout of the solve statistics (``STATISTICS``).
@@ -20,8 +20,6 @@ with its prediction model, and the cycle MPC on the full model's flap-cycle map.
 - ``sqp.py``: ``CollocationSQP``, sequential quadratic programming (whitened QPs, a time budget).
 - ``direct_collocation.py``: ``solve_direct_collocation``, the Drake DirectCollocation baseline.
 - ``controller.py``: ``CollocationController``, the LeafSystem with its 200 Hz update.
-- ``flap_cycle_model.py``: ``FlapCycleModel``, the full model's flap-cycle map linearised at a periodic
-  flight.
 - ``cycle_mpc.py``: ``CycleMPC`` (its settings and model file), ``CycleMPCProgram`` (one QP per flap cycle)
   and ``CycleMPCController``, the LeafSystem with one update per wing beat.
 - ``cascade.py``: ``Cascade`` (its settings), ``OrbitTrackingCollocation`` (the collocation controller on
@@ -32,6 +30,8 @@ The public names of the files are importable from here. Those of ``identificatio
 use, so that the controller's runtime path does not import it.
 """
 
+from aerobat_drake.control.cascade import Cascade, CascadeController, OrbitTrackingCollocation
+from aerobat_drake.control.choice import ControllerChoice, make_controller
 from aerobat_drake.control.collocation import (
     CollocationSolution,
     HermiteSimpsonLinearization,
@@ -40,13 +40,10 @@ from aerobat_drake.control.collocation import (
     hermite_simpson_linearization,
     knot_times,
 )
-from aerobat_drake.control.cascade import Cascade, CascadeController, OrbitTrackingCollocation
-from aerobat_drake.control.choice import ControllerChoice, make_controller
 from aerobat_drake.control.controller import CollocationController
 from aerobat_drake.control.controller_config import NUM_TRACKED, TRACKED, Collocation
 from aerobat_drake.control.cycle_mpc import CycleMPC, CycleMPCController, CycleMPCProgram
 from aerobat_drake.control.direct_collocation import solve_direct_collocation
-from aerobat_drake.control.flap_cycle_model import FlapCycleModel
 from aerobat_drake.control.moment_map import (
     INTERACTION_SCALE,
     NUM_INTERACTIONS,
@@ -61,9 +58,16 @@ from aerobat_drake.control.moment_map import (
     interactions,
 )
 from aerobat_drake.control.nlp import CollocationProgram
-from aerobat_drake.control.ports import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, LOOP_STATISTICS, OPTIONAL_INPUTS,
-                                        OPTIONAL_OUTPUTS, STATISTICS, RegulatorController,
-                                        check_controller_ports)
+from aerobat_drake.control.ports import (
+    CONTROLLER_INPUTS,
+    CONTROLLER_OUTPUTS,
+    LOOP_STATISTICS,
+    OPTIONAL_INPUTS,
+    OPTIONAL_OUTPUTS,
+    STATISTICS,
+    RegulatorController,
+    check_controller_ports,
+)
 from aerobat_drake.control.prediction import (
     DEFAULT_MODEL_FILE,
     FORMAT_VERSION,

@@ -23,7 +23,7 @@ outer loop reads the regulators' state less [δ, 0] (the lengths its own gait gi
 take the inner loop's offsets into its next gait (README, "The cascade").
 
 z*(φ) is recorded once per process from the scenario's trimmed start (a periodic flight) flown for one
-cycle with the regulators held at the flap-cycle model's lengths (estimator.periodic_history): the same
+cycle with the regulators held at the flap-cycle model's lengths (flight.periodic_orbit): the same
 within-cycle history the cycle-start estimator subtracts.
 """
 
@@ -40,9 +40,11 @@ from aerobat_drake.control.collocation import knot_times
 from aerobat_drake.control.controller import CollocationController
 from aerobat_drake.control.controller_config import NUM_TRACKED, Collocation
 from aerobat_drake.control.cycle_mpc import CycleMPC, CycleMPCController
-from aerobat_drake.control.flap_cycle_model import FlapCycleModel
 from aerobat_drake.control.prediction import PredictionModel
 from aerobat_drake.control.state import NUM_REGULATORS
+from aerobat_drake.flight.flap_cycle_model import FlapCycleModel
+from aerobat_drake.flight.periodic_orbit import periodic_history
+from aerobat_drake.sensing.estimator import heading_rotation
 
 DEFAULT_CASCADE_MODEL_FILE = Path(__file__).parents[1] / "models" / "free_flight_prediction_model.json"
 """The inner loop's prediction model, identified about the free flight (scripts/identify_prediction_model.py
@@ -124,10 +126,8 @@ class Cascade:
 
 def orbit_air_velocity(history) -> np.ndarray:
     """v*_B (J, 3), m/s: the body's velocity expressed in B along a within-cycle history x*(φ) (J, 8) of
-    [roll, pitch, ω_B, v_H] (estimator.periodic_history; v_H in the heading frame): its air velocity in still
+    [roll, pitch, ω_B, v_H] (flight.periodic_orbit; v_H in the heading frame): its air velocity in still
     air."""
-    from aerobat_drake.estimator import heading_rotation
-
     return np.array([heading_rotation(x[0], x[1]).T @ x[5:8] for x in np.asarray(history, dtype=float)])
 
 
@@ -146,7 +146,7 @@ class OrbitTrackingCollocation(CollocationController):
         model: the prediction model (its crank phase is the measured crank angle's).
         config: the collocation settings.
         orbit: x*(φ) = [roll, pitch, ω_B, v_H] (rad, rad/s, m/s) at the crank angles φ_j = φ_init + 2πj/(J − 1),
-            j = 0 … J − 1 (J, 8; estimator.periodic_history): one cycle of the periodic flight, its last row
+            j = 0 … J − 1 (J, 8; flight.periodic_orbit): one cycle of the periodic flight, its last row
             the cycle's end.
         authority: a (6), m.
         command_weights: R (6, 6) of the offsets' cost, 1/m² (default `config.command_weight`·I).
@@ -291,12 +291,10 @@ class CascadeController(Diagram):
 def make_cascade(config: Cascade, scenario) -> CascadeController:
     """The cascade of `config` for the robot of `scenario` (its regulators, generator and trimmed start: the
     periodic flight whose within-cycle attitude the inner loop tracks)."""
-    from aerobat_drake.estimator import periodic_history
-
     outer = CycleMPCController(config.load_model(), config.cycle_mpc, scenario.generator, scenario.plant.time_step)
     model = PredictionModel.load(config.collocation.model_file or DEFAULT_CASCADE_MODEL_FILE, scenario.regulators,
                                  scenario.generator)
-    orbit = periodic_history(scenario, config.orbit_samples)
+    orbit = periodic_history(scenario, config.orbit_samples, field="scenario.controller")
     return CascadeController(outer, OrbitTrackingCollocation(model, config.collocation, orbit, config.authority,
                                                              config.offset_weights(), config.roll_integral_gain,
                                                              config.roll_integral_limit, config.roll_integral_band))

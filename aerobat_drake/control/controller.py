@@ -8,7 +8,7 @@ returns a non-finite command, the controller holds the last good command, counts
 it; the simulation never stops because of the controller.
 
 Solve times of the SQP, the NLP and the DirectCollocation baseline on one recorded closed-loop sequence:
-aerobat_drake.benchmark.controller_solve_times.
+aerobat_drake.studies.benchmark.controller_solve_times.
 """
 
 import logging

@@ -37,8 +37,8 @@ from pydrake.math import RollPitchYaw
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
 
 from aerobat_drake.config import ConfigError, check_choice, check_length, check_nonnegative, check_positive
-from aerobat_drake.control.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, NUM_CYCLE_STATES, FlapCycleModel
 from aerobat_drake.control.ports import RegulatorController
+from aerobat_drake.flight.flap_cycle_model import DEFAULT_FLAP_CYCLE_MODEL_FILE, NUM_CYCLE_STATES, FlapCycleModel
 
 _log = logging.getLogger(__name__)
 

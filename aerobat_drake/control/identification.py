@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from aerobat_drake.aero import periodic_lag_response
+from aerobat_drake.aero.indicial_aero import periodic_lag_response
 from aerobat_drake.control.moment_map import NUM_MOMENT_INPUTS, LengthSplines, fit_moment_map_on_grid
 from aerobat_drake.control.prediction import PredictionModel
 from aerobat_drake.control.state import LENGTHS_MAX, LENGTHS_MIN, LENGTHS_NOMINAL, NUM_REGULATORS
@@ -99,10 +99,10 @@ class FullModelMoments:
                  config: IdentificationConfig | None = None):
         from pydrake.systems.framework import DiagramBuilder
 
-        from aerobat_drake.aero import AeroConfig, add_indicial_aero
-        from aerobat_drake.generator import GeneratorConfig
-        from aerobat_drake.plant import PlantConfig, add_aerobat
-        from aerobat_drake.regulators import RegulatorConfig
+        from aerobat_drake.aero.indicial_aero import AeroConfig, add_indicial_aero
+        from aerobat_drake.robot.generator import GeneratorConfig
+        from aerobat_drake.robot.plant import PlantConfig, add_aerobat
+        from aerobat_drake.robot.regulators import RegulatorConfig
 
         self.config = config if config is not None else IdentificationConfig()
         self.config.validate("identification")
@@ -411,7 +411,7 @@ def orbit_deviation_model(model: PredictionModel, history) -> tuple[PredictionMo
     changed so that on the flight's own within-cycle history it gives the flight's own angular acceleration.
 
     `history` (J + 1, 8): the periodic flight's [roll, pitch, ω_B, v_H] at the crank angles
-    φ_j = φ_init + 2πj/J, j = 0 … J (estimator.periodic_history; its last row the cycle's end), with the
+    φ_j = φ_init + 2πj/J, j = 0 … J (flight.periodic_orbit; its last row the cycle's end), with the
     regulators at the model's L_nom. Its angular velocity ω*(φ) is fitted by the model's Fourier basis (K
     harmonics); the robot's effective moment along it is M*(φ) = I ω̇* + ω* × Iω* (the mean inertia I: what
     the prediction model's rigid body needs to follow ω*, the wings' reaction on the body included), and
@@ -461,11 +461,13 @@ prediction is checked against the free robot (:func:`flight_validation_error`): 
 sits 0.2 mm below its maximum); δω_B (3), rad/s: a roll rate of 0.3 rad/s]."""
 
 
-def flight_validation_error(model: PredictionModel, scenario, samples: int = 240,
+def flight_validation_error(model: PredictionModel, scenario, fly_cycle, samples: int = 240,
                             deviation=FLIGHT_VALIDATION_POINT) -> dict:
     """The deviation model's one-cycle prediction against the free robot's own flight.
 
-    The full model (plant, aerodynamics, servos: the scenario's robot, no controller) flies one cycle from
+    `fly_cycle(scenario, samples, lengths)` returns the full model's history x*(φ) over one cycle of a
+    scenario (flight.periodic_orbit's form; diagram.fly_periodic_orbit flies it). The full model (plant,
+    aerodynamics, servos: the scenario's robot, no controller) flies one cycle from
     the scenario's trimmed start (a periodic flight, at the model's L_nom) twice: as it is, and with
     `deviation` [d (6), m; δω_B (3), rad/s] applied at the start (the regulators set to and held at
     L_nom + d, the body's angular velocity changed by δω_B). The prediction model integrates F over the same
@@ -480,17 +482,15 @@ def flight_validation_error(model: PredictionModel, scenario, samples: int = 240
     from pydrake.math import RollPitchYaw
     from scipy.integrate import solve_ivp
 
-    from aerobat_drake.estimator import periodic_history
-
     deviation = np.asarray(deviation, dtype=float)
     lengths = model.lengths_nominal + deviation[:6]
-    orbit = periodic_history(scenario, samples, model.lengths_nominal)
+    orbit = fly_cycle(scenario, samples, model.lengths_nominal)
     initial = scenario.initial
     R_WB = RollPitchYaw(initial.roll_pitch_yaw).ToRotationMatrix().matrix()
     moved = dataclasses.replace(scenario, initial=dataclasses.replace(
         initial, regulator_lengths=[float(v) for v in lengths],
         angular_velocity=[float(v) for v in np.asarray(initial.angular_velocity) + R_WB @ deviation[6:9]]))
-    flown = periodic_history(moved, samples, lengths)
+    flown = fly_cycle(moved, samples, lengths)
     period = 1.0 / scenario.generator.frequency
     times = period * np.arange(samples + 1) / samples
 

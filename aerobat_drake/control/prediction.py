@@ -287,8 +287,8 @@ class PredictionModel:
             FileNotFoundError, ValueError: a missing file, an unknown format version or malformed arrays
             (the message names the file and the field).
         """
-        from aerobat_drake.generator import GeneratorConfig
-        from aerobat_drake.regulators import RegulatorConfig
+        from aerobat_drake.robot.generator import GeneratorConfig
+        from aerobat_drake.robot.regulators import RegulatorConfig
 
         regulators = RegulatorConfig() if regulators is None else regulators
         generator = GeneratorConfig() if generator is None else generator

@@ -14,7 +14,7 @@ the moment map, so it is not carried. The input Ω (6) are the commanded regulat
 
 import numpy as np
 
-from aerobat_drake.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
+from aerobat_drake.robot.kinematics import NOMINAL_REGULATOR_LENGTHS, REGULATOR_STROKES
 
 NUM_REGULATORS = 6
 NUM_STATES = 17
