@@ -15,8 +15,9 @@ import aerobat_drake.studies.campaign as campaign_module
 from aerobat_drake.diagram import SimulationDiverged
 from aerobat_drake.io import write_json_atomically
 from aerobat_drake.scenario import Scenario, load_scenario
-from aerobat_drake.studies.campaign import campaign_client, flight_file, fly, run_campaign
+from aerobat_drake.studies.campaign import flight_file, fly, run_campaign
 from aerobat_drake.studies.campaign_file import SEED_FIELDS, load_campaign
+from aerobat_drake.studies.cluster import campaign_client
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "campaigns" / "smoke.yaml"

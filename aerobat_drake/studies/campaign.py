@@ -16,16 +16,14 @@ A campaign stopped halfway (killed, or Ctrl-C) resumes where it stopped: run it 
 A flight that fails or diverges is recorded with its error and the campaign goes on.
 """
 
-import contextlib
 import csv
 import json
-import os
 import sys
 import traceback
 from pathlib import Path
 
 import numpy as np
-from distributed import Client, LocalCluster, as_completed
+from distributed import Client, as_completed
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
@@ -77,19 +75,6 @@ def _record(flight: Flight, result: dict) -> dict:
         record[key] = result.get(key)
     record["scenario"] = flight.scenario
     return record
-
-
-@contextlib.contextmanager
-def campaign_client(scheduler: str | None = None, workers: int | None = None):
-    """A Dask client: of the scheduler at `scheduler` (an address), or of a LocalCluster on this machine with
-    `workers` worker processes (default: one per core) of one thread each. Closed (with the cluster) on exit."""
-    if scheduler is not None:
-        with Client(scheduler) as client:
-            yield client
-        return
-    with LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
-        yield client
 
 
 def run_campaign(campaign: Campaign, out: str | Path, client: Client, progress: bool = True) -> dict:
