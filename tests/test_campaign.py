@@ -1,13 +1,20 @@
 """The campaign runner: a campaign file's flights (the product of its variations), a two-flight campaign on a
 local Dask cluster end to end, an interrupted campaign resumed without flying its finished flights again, a
-failing flight recorded while the campaign goes on, and a diverging flight recorded as such. (Bad campaign
+failing flight recorded while the campaign goes on, a diverging flight recorded as such, and a worker process
+killed during a flight: the flight flown again on another worker, or (when Dask gives up on it) recorded as
+lost and flown when the campaign is resumed. (Bad campaign
 files, rejected before any flight starts, are in test_cli.py.)"""
 
 import csv
 import dataclasses
 import json
+import os
+import signal
+import threading
+import time
 from pathlib import Path
 
+import dask
 import pytest
 from pydrake.common.yaml import yaml_dump_typed
 
@@ -159,3 +166,71 @@ def test_a_diverging_flight_is_recorded_as_diverged(monkeypatch):
     assert result["status"] == "diverged"
     assert result["error"] == "SimulationDiverged: the state of system 'aero' became non-finite by t = 0.0500 s"
     assert "SimulationDiverged" in result["traceback"]
+
+
+def kill_a_worker_during_a_flight(client, killed: list, running_s: float = 0.5) -> threading.Thread:
+    """Starts a thread that waits until a worker has run a flight for `running_s`, then kills the worker's
+    process (SIGKILL: no word to the scheduler, as a crash or the out-of-memory killer) and appends the
+    flight's task key to `killed`."""
+    def executing(dask_worker):
+        return os.getpid(), sorted(str(ts.key) for ts in dask_worker.state.executing)
+
+    def kill():
+        seen = {}
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline:
+            for pid, keys in client.run(executing).values():
+                for key in keys:
+                    if time.monotonic() - seen.setdefault(key, time.monotonic()) >= running_s:
+                        os.kill(pid, signal.SIGKILL)
+                        killed.append(key)
+                        return
+            time.sleep(0.05)
+
+    thread = threading.Thread(target=kill, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_a_flight_whose_worker_is_killed_is_flown_again_and_the_summary_says_so(client, tmp_path):
+    campaign = load_campaign(SMOKE)
+    killed = []
+    killer = kill_a_worker_during_a_flight(client, killed)
+    summary = run_campaign(campaign, tmp_path, client, progress=False)
+    killer.join(timeout=10)
+    assert len(killed) == 1
+
+    (retried,) = [r for r in records(tmp_path) if r["worker_deaths"]]
+    assert retried["status"] == "ok" and retried["worker_deaths"] == 1
+    assert retried["metrics"]["duration_s"] == pytest.approx(0.3)  # flown to its end on another worker
+    assert (summary["finished"], summary["errors"], summary["lost"], summary["retried"]) == (2, 0, 0, 1)
+    assert summary["retried_flights"] == [retried["id"]] and summary["lost_flights"] == []
+    assert f"1 flown again on another worker after theirs died, and finished ({retried['id']})" in \
+        (tmp_path / "summary.md").read_text()
+    with open(tmp_path / "flights.csv", newline="") as f:
+        assert sorted(row["worker_deaths"] for row in csv.DictReader(f)) == ["0", "1"]
+
+
+def test_a_flight_whose_workers_all_die_is_recorded_as_lost_and_flown_on_resume(tmp_path):
+    campaign = load_campaign(SMOKE)
+    killed = []
+    # Dask's scheduler then gives up on a flight at its first worker's death (by default, at the fourth).
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), campaign_client(workers=2) as client:
+        killer = kill_a_worker_during_a_flight(client, killed)
+        summary = run_campaign(campaign, tmp_path, client, progress=False)
+        killer.join(timeout=10)
+        assert len(killed) == 1
+        (lost,) = [r for r in records(tmp_path) if r["status"] == "lost"]
+        assert lost["worker_deaths"] == 1 and lost["metrics"] is None and not lost["success"]
+        assert lost["error"].startswith("KilledWorker: Attempted to run task") and killed[0] in lost["error"]
+        assert (summary["flights"], summary["finished"], summary["lost"], summary["retried"]) == (2, 1, 1, 0)
+        assert summary["lost_flights"] == [lost["id"]]
+        assert "1 lost: their workers died every time Dask gave them out" in (tmp_path / "summary.md").read_text()
+        (finished,) = [flight_file(tmp_path, f) for f in campaign.flights if f.id != lost["id"]]
+        before = finished.stat()
+
+        summary = run_campaign(campaign, tmp_path, client, progress=False)  # resumed: the lost flight flies
+    assert (summary["finished"], summary["lost"], summary["lost_flights"]) == (2, 0, [])
+    assert json.loads(flight_file(tmp_path, next(f for f in campaign.flights if f.id == lost["id"])).read_text())[
+        "status"] == "ok"
+    assert finished.stat().st_mtime_ns == before.st_mtime_ns  # the finished flight was not flown again
