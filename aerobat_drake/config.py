@@ -92,8 +92,8 @@ def _check_yaml_against_schema(data, schema, path: str, current=None) -> None:
     the value `data` will be merged into (it decides the type of an untagged choice); a choice's mapping
     gets the tag of its type (its "_tag" entry, as Drake's loader reads tags)."""
     options = _choices(schema)
-    if data is None and (options is None or type(None) in typing.get_args(schema)):
-        return
+    if data is None and typing.get_origin(schema) is typing.Union and type(None) in typing.get_args(schema):
+        return  # (any other field given no value fails below, as a value of the wrong type)
     if options is not None:
         if not isinstance(data, dict):
             _fail(path, data, f"must be a mapping, tagged with one of {[f'!{a.__name__}' for a in options]}")
