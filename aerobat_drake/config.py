@@ -26,8 +26,21 @@ from pydrake.common import pretty_class_name
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 
 
+MESSAGE_CHARACTERS = 500
+"""A ConfigError's message is at most this long: a longer one (a list of thousands of numbers quoted in it) is
+cut in its middle, keeping its start (the field) and its end (what the field must be, and the file)."""
+
+
 class ConfigError(ValueError):
-    """A configuration value that is unknown, of the wrong type, or outside its physical range."""
+    """A configuration value that is unknown, of the wrong type, or outside its physical range; its message is
+    at most MESSAGE_CHARACTERS long."""
+
+    def __init__(self, message: str):
+        message = str(message)
+        if len(message) > MESSAGE_CHARACTERS:
+            head, tail = MESSAGE_CHARACTERS * 2 // 5, MESSAGE_CHARACTERS * 2 // 5
+            message = f"{message[:head]} … ({len(message) - head - tail} characters left out) … {message[-tail:]}"
+        super().__init__(message)
 
 
 def _fail(path: str, value, allowed: str):
