@@ -92,6 +92,14 @@ def check_length(path: str, values, length: int) -> None:
         _fail(path, list(values), f"must be a list of {length} finite numbers")
 
 
+def _is_finite(number: int | float) -> bool:
+    """Whether `number` is a finite float, or an int that one holds (|n| <= 1.8e308)."""
+    try:
+        return math.isfinite(float(number))
+    except OverflowError:
+        return False
+
+
 def _choices(schema) -> list | None:
     """The config dataclasses of a choice (a Union of them, None aside), or None if `schema` is no choice."""
     if typing.get_origin(schema) is not typing.Union:
@@ -163,6 +171,8 @@ def _check_yaml_against_schema(data, schema, path: str, current=None) -> None:
     elif schema is float:
         if isinstance(data, bool) or not isinstance(data, (int, float)):
             _fail(path, data, "must be a number")
+        if not _is_finite(data):
+            _fail(path, data, "must be a finite number")
     elif schema is int:
         if isinstance(data, bool) or not isinstance(data, int):
             _fail(path, data, "must be an integer")

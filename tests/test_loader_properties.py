@@ -349,6 +349,9 @@ def mutated_text(documents: dict, mutation) -> str:
 @example(("banking_turn.yaml", [Edit("set", ("plant", "model"), None)], None))  # AssertionError
 @example(("banking_turn.yaml", [Edit("set", ("wind",), None)], None))  # TypeError
 @example(("banking_turn.yaml", [Edit("set", ("duration",), [0.0] * 3000)], None))  # a 15,000-character message
+@example(("banking_turn.yaml", [Edit("set", ("simulator", "accuracy"), math.nan)], None))  # loaded
+@example(("banking_turn.yaml", [Edit("set", ("simulator", "start_time"), math.inf)], None))  # loaded
+@example(("banking_turn.yaml", [Edit("set", ("duration",), 10 ** 400)], None))  # OverflowError
 def test_mutated_scenario_documents_load_or_name_a_field(mutation):
     text = mutated_text(SCENARIO_DOCUMENTS, mutation)
     check_loads_or_names_a_field(lambda: load_scenario(data=text))
