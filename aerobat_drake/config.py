@@ -65,10 +65,11 @@ def check_range(path: str, value: float, low: float, high: float) -> None:
         _fail(path, value, f"must lie in [{low}, {high}]")
 
 
-def check_interval(path: str, low: float, high: float, within: tuple[float, float] | None = None) -> None:
-    """Requires an interval [low, high] with low < high (and inside `within`, if given)."""
-    if not (math.isfinite(low) and math.isfinite(high) and low < high):
-        _fail(path, [low, high], "must be an interval [min, max] with min < max")
+def check_interval(path: str, interval, within: tuple[float, float] | None = None) -> None:
+    """Requires an interval [low, high]: two finite numbers with low < high (inside `within`, if given)."""
+    if not (len(interval) == 2 and all(math.isfinite(v) for v in interval) and interval[0] < interval[1]):
+        _fail(path, list(interval), "must be an interval [min, max] with min < max")
+    low, high = interval
     if within is not None and not (within[0] <= low and high <= within[1]):
         _fail(path, [low, high], f"must lie inside [{within[0]}, {within[1]}]")
 

@@ -352,6 +352,7 @@ def mutated_text(documents: dict, mutation) -> str:
 @example(("banking_turn.yaml", [Edit("set", ("simulator", "accuracy"), math.nan)], None))  # loaded
 @example(("banking_turn.yaml", [Edit("set", ("simulator", "start_time"), math.inf)], None))  # loaded
 @example(("banking_turn.yaml", [Edit("set", ("duration",), 10 ** 400)], None))  # OverflowError
+@example(("two_axis_gimbal.yaml", [Edit("set", ("trim", "speed_range"), [])], None))  # TypeError
 def test_mutated_scenario_documents_load_or_name_a_field(mutation):
     text = mutated_text(SCENARIO_DOCUMENTS, mutation)
     check_loads_or_names_a_field(lambda: load_scenario(data=text))

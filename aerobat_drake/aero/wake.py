@@ -53,7 +53,7 @@ import math
 
 import numpy as np
 
-from aerobat_drake.config import ConfigError, check_choice, check_interval, check_length, check_positive, check_range
+from aerobat_drake.config import ConfigError, check_choice, check_interval, check_positive, check_range
 
 BOUND, TRAILING, SHED, STARTING = 0, 1, 2, 3
 """Kinds of lattice segments (:attr:`VortexLattice.kind`)."""
@@ -102,9 +102,7 @@ class WakeConfig:
         check_range(f"{path}.chunk_pairs", self.chunk_pairs, 1024, 1 << 26)
         check_range(f"{path}.grid_points", self.grid_points, 2, 2000)
         for name in ("grid_right", "grid_up"):
-            values = getattr(self, name)
-            check_length(f"{path}.{name}", values, 2)
-            check_interval(f"{path}.{name}", values[0], values[1])
+            check_interval(f"{path}.{name}", getattr(self, name))
         check_range(f"{path}.plane_offset", self.plane_offset, -10.0, 10.0)
         check_positive(f"{path}.plane_window", self.plane_window)
         for name in ("max_segments", "chunk_pairs", "grid_points"):

@@ -97,7 +97,7 @@ class Collocation:
         if not (isinstance(self.knots, int) and 3 <= self.knots <= 50):
             raise ConfigError(f"{path}.knots = {self.knots!r} is invalid: must be an integer in [3, 50]")
         check_length(f"{path}.horizon_bounds", self.horizon_bounds, 2)
-        check_interval(f"{path}.horizon_bounds", *self.horizon_bounds, within=(1e-4, 10.0))
+        check_interval(f"{path}.horizon_bounds", self.horizon_bounds, within=(1e-4, 10.0))
         check_length(f"{path}.weights", self.weights, NUM_TRACKED)
         for i, w in enumerate(self.weights):
             check_nonnegative(f"{path}.weights[{i}]", w)

@@ -141,7 +141,7 @@ class TrimConfig:
         check_positive(f"{path}.frequency", self.frequency)
         check_range(f"{path}.throttle_headroom", self.throttle_headroom, 0.0, 8.0)
         check_range(f"{path}.pitch", self.pitch, -math.pi / 2, math.pi / 2)
-        check_interval(f"{path}.speed_range", *self.speed_range, within=(0.0, 20.0))
+        check_interval(f"{path}.speed_range", self.speed_range, within=(0.0, 20.0))
         check_range(f"{path}.start_speed", self.start_speed, *self.speed_range)
         check_positive(f"{path}.samples_per_cycle", self.samples_per_cycle)
         check_positive(f"{path}.final_samples", self.final_samples)

@@ -47,7 +47,7 @@ class GeneratorConfig:
         check_range(f"{path}.frequency", self.frequency, 0.0, 100.0)
         check_range(f"{path}.initial_crank_angle", self.initial_crank_angle, -2 * math.pi, 2 * math.pi)
         check_length(f"{path}.frequency_range", self.frequency_range, 2)
-        check_interval(f"{path}.frequency_range", *self.frequency_range, within=(1e-3, 100.0))
+        check_interval(f"{path}.frequency_range", self.frequency_range, within=(1e-3, 100.0))
         check_range(f"{path}.frequency", self.frequency, *self.frequency_range)
         check_positive(f"{path}.max_frequency_rate", self.max_frequency_rate)
         check_positive(f"{path}.command_period", self.command_period)

@@ -49,7 +49,6 @@ from pydrake.systems.framework import (
 )
 
 from aerobat_drake.config import (
-    ConfigError,
     check_choice,
     check_interval,
     check_length,
@@ -92,10 +91,7 @@ class RegulatorConfig:
         check_positive(f"{path}.max_rate", self.max_rate)
         check_choice(f"{path}.servo_integration", self.servo_integration, ("plant_step", "continuous"))
         for name, reference in _REFERENCE_STROKES.items():
-            stroke = getattr(self, f"{name}_stroke")
-            if len(stroke) != 2:
-                raise ConfigError(f"{path}.{name}_stroke = {stroke!r} is invalid: must be [min, max] in metres")
-            check_interval(f"{path}.{name}_stroke", stroke[0], stroke[1], within=reference)
+            check_interval(f"{path}.{name}_stroke", getattr(self, f"{name}_stroke"), within=reference)
 
     def stroke_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) bounds of the six regulators [left L3b, L5a, L5b, right L3b, L5a, L5b], m."""

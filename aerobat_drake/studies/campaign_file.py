@@ -194,7 +194,7 @@ class _CampaignFile:
                 if not (isinstance(bounds, list) and len(bounds) == 2
                         and all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in bounds)):
                     raise self.invalid(f"{field}.uniform", bounds, "must be [min, max]")
-                self.check(check_interval, f"{field}.uniform", *bounds)
+                self.check(check_interval, f"{field}.uniform", bounds)
                 options = bounds
             else:
                 options = spec["choice"]
