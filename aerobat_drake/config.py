@@ -204,6 +204,21 @@ def _yaml_problem(error) -> str:
     return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
 
 
+def named_file(field: str, value: str, path: str | Path, where: str = "") -> Path:
+    """`path`, the file that the config field `field` (= `value`) names, if there is a file there.
+
+    Raises:
+        ConfigError: naming the field, if there is none (missing, a folder, a name no file can have).
+    """
+    try:
+        if Path(path).is_file():
+            return Path(path)
+        reason = "no such file"
+    except (OSError, ValueError) as e:  # (a name too long, a NUL in it)
+        reason = getattr(e, "strerror", None) or str(e)
+    raise ConfigError(f"{field} = {value!r} is invalid: {path}: {reason}{where}")
+
+
 def parse_yaml(text: str, where: str = ""):
     """The YAML document in `text` as plain data, as Drake reads it: a tagged mapping with its tag under
     "_tag", the document's top-level keys that start with "_" (anchors, templates) dropped; `where` (e.g. " in campaign.yaml") ends the error message.

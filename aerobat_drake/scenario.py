@@ -44,6 +44,7 @@ from aerobat_drake.config import (
     check_positive,
     check_range,
     load_typed,
+    named_file,
     parse_yaml,
     validate,
 )
@@ -332,7 +333,8 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None,
         if not isinstance(base, str):
             raise ConfigError(f"scenario.base_scenario = {base!r} is invalid: must be the path of a scenario file "
                               f"in {filename}")
-        defaults = load_scenario(Path(filename).parent / base, defaults=defaults)
+        base_file = named_file("scenario.base_scenario", base, Path(filename).parent / base, f" in {filename}")
+        defaults = load_scenario(base_file, defaults=defaults)
         text = yaml.safe_dump(raw)
     profile = None
     for layer in (raw, parse_yaml(data) if data is not None else None):

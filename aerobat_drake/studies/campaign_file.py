@@ -48,7 +48,14 @@ import yaml
 from pydrake.common.yaml import yaml_dump_typed
 
 from aerobat_drake.aero.wind import GustConfig
-from aerobat_drake.config import ConfigError, check_choice, check_interval, check_seed, parse_yaml
+from aerobat_drake.config import (
+    ConfigError,
+    check_choice,
+    check_interval,
+    check_seed,
+    named_file,
+    parse_yaml,
+)
 from aerobat_drake.robot.regulators import RegulatorFaultConfig
 from aerobat_drake.scenario import FIDELITY_PROFILES, Scenario, disturbances_at_trim, load_scenario, with_fidelity
 from aerobat_drake.sensing.body_sensor import SensorNoiseConfig
@@ -128,13 +135,11 @@ class _CampaignFile:
     def _base_scenario(self) -> Scenario:
         base = self.raw.get("base_scenario", {})
         if isinstance(base, str):
-            filename = self.path.parent / base
+            filename = named_file("campaign.base_scenario", base, self.path.parent / base, f" in {self.path}")
             try:
                 return load_scenario(filename)
             except ConfigError as e:
                 raise ConfigError(f"campaign.base_scenario: {e} (the base scenario of {self.path})") from None
-            except FileNotFoundError:
-                raise self.invalid("campaign.base_scenario", base, f"{filename} does not exist") from None
         try:
             return load_scenario(data=yaml.safe_dump(self._mapping("campaign.base_scenario", base)))
         except ConfigError as e:
