@@ -204,6 +204,20 @@ def _yaml_problem(error) -> str:
     return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
 
 
+def read_yaml_text(path: str | Path) -> str:
+    """The text of the YAML file at `path`.
+
+    Raises:
+        ConfigError: it is not UTF-8 text ("the YAML in <path> does not parse: ...").
+        OSError: it cannot be read (as Path.read_text: missing, a folder, ...).
+    """
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"the YAML in {path} does not parse: it is not UTF-8 text (byte {e.start} is "
+                          f"{e.object[e.start:e.start + 1]!r})") from None
+
+
 def named_file(field: str, value: str, path: str | Path, where: str = "") -> Path:
     """`path`, the file that the config field `field` (= `value`) names, if there is a file there.
 
@@ -243,7 +257,7 @@ def load_typed(schema, *, filename: str | Path | None = None, data: str | None =
     """
     config = copy.deepcopy(defaults) if defaults is not None else schema()
     where = f" in {filename}" if filename is not None else ""
-    layers = [(Path(filename).read_text(), where)] if filename is not None else []
+    layers = [(read_yaml_text(filename), where)] if filename is not None else []
     if data is not None:
         layers.append((data, ""))
     for text, layer_where in layers:

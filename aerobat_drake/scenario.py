@@ -46,6 +46,7 @@ from aerobat_drake.config import (
     load_typed,
     named_file,
     parse_yaml,
+    read_yaml_text,
     validate,
 )
 from aerobat_drake.control.cascade import Cascade
@@ -326,7 +327,7 @@ def load_scenario(filename: str | Path | None = None, data: str | None = None,
     Raises:
         ConfigError: naming the field (and the file) of an unknown key, a wrong type or a bad value.
     """
-    text = Path(filename).read_text() if filename is not None else None
+    text = read_yaml_text(filename) if filename is not None else None
     raw = parse_yaml(text, f" in {filename}") if text is not None else None
     if isinstance(raw, dict) and "base_scenario" in raw:
         base = raw.pop("base_scenario")

@@ -373,6 +373,7 @@ def test_random_scenario_documents_load_or_name_a_field(document):
 @example(base="0")  # FileNotFoundError
 @example(base="scenarios")  # IsADirectoryError
 @example(base="x" * 5000)  # OSError: File name too long
+@example(base="figure.png")  # UnicodeDecodeError
 def test_a_scenario_file_whose_base_scenario_is_anything_loads_or_names_a_field(base):
     with tempfile.TemporaryDirectory() as folder:
         (Path(folder) / "scenarios").symlink_to(ROOT / "scenarios")
@@ -464,6 +465,7 @@ def check_campaign(folder: Path, document):
 @settings(PROPERTY_SETTINGS, max_examples=150)
 @given(campaign_values())
 @example(document={"base_scenario": "../scenarios"})  # IsADirectoryError
+@example(document={"base_scenario": "../figure.png"})  # UnicodeDecodeError
 def test_random_campaign_documents_load_or_name_a_field(campaign_folder, document):
     check_campaign(campaign_folder, document)
 

@@ -55,6 +55,7 @@ from aerobat_drake.config import (
     check_seed,
     named_file,
     parse_yaml,
+    read_yaml_text,
 )
 from aerobat_drake.robot.regulators import RegulatorFaultConfig
 from aerobat_drake.scenario import FIDELITY_PROFILES, Scenario, disturbances_at_trim, load_scenario, with_fidelity
@@ -105,7 +106,7 @@ class _CampaignFile:
 
     def __init__(self, path: Path):
         self.path = path
-        raw = parse_yaml(path.read_text(), f" in {path}")
+        raw = parse_yaml(read_yaml_text(path), f" in {path}")
         self.raw = self._mapping("campaign", {} if raw is None else raw, self.FIELDS)
         self.fidelity = self.raw.get("fidelity", DEFAULT_FIDELITY)
         self.check(check_choice, "campaign.fidelity", self.fidelity, FIDELITY_PROFILES)
