@@ -241,9 +241,12 @@ def parse_yaml(text: str, where: str = ""):
         ConfigError: the YAML does not parse, with the problem and its line and column.
     """
     try:
-        return yaml_load_data(text)
+        data = yaml_load_data(text, private=True)
     except yaml.YAMLError as e:
         raise ConfigError(f"the YAML{where} does not parse: {_yaml_problem(e)}") from e
+    if isinstance(data, dict):  # (Drake's own dropping fails on a key that is no string)
+        data = {key: value for key, value in data.items() if not (isinstance(key, str) and key.startswith("_"))}
+    return data
 
 
 def load_typed(schema, *, filename: str | Path | None = None, data: str | None = None, defaults=None,

@@ -363,6 +363,7 @@ def test_mutated_scenario_documents_load_or_name_a_field(mutation):
                                         "fidelity", "simulator", "regulator_faults", "sensing", "log_period",
                                         "base_scenario", "trim", "generator", "visualization"]) | st.text(max_size=8),
                        st.one_of(values(), values(), values(), BIG_VALUES), max_size=4))
+@example(document={0: 1.0})  # AttributeError in Drake's yaml_load_data
 def test_random_scenario_documents_load_or_name_a_field(document):
     check_loads_or_names_a_field(lambda: load_scenario(data=dump(document)))
 
@@ -472,6 +473,7 @@ def test_random_campaign_documents_load_or_name_a_field(campaign_folder, documen
 
 @settings(PROPERTY_SETTINGS, max_examples=60)
 @given(mutations(CAMPAIGN_DOCUMENTS, big=st.builds(NestedAliases, st.integers(5, 8)), huge_sizes=CAMPAIGN_HUGE_SIZES))
+@example(mutation=("lateral_gust.yaml", [Edit("set", ("base_scenario",), {0: None})], None))  # AttributeError
 def test_mutated_campaign_documents_load_or_name_a_field(campaign_folder, mutation):
     check_campaign(campaign_folder, mutated_text(CAMPAIGN_DOCUMENTS, mutation))
 
