@@ -467,6 +467,7 @@ def check_campaign(folder: Path, document):
 @given(campaign_values())
 @example(document={"base_scenario": "../scenarios"})  # IsADirectoryError
 @example(document={"base_scenario": "../figure.png"})  # UnicodeDecodeError
+@example(document={"seeds": [[1]]})  # TypeError: unhashable type
 def test_random_campaign_documents_load_or_name_a_field(campaign_folder, document):
     check_campaign(campaign_folder, document)
 

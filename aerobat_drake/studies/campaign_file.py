@@ -226,8 +226,9 @@ class _CampaignFile:
         seeds = self.raw["seeds"]
         if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
             seeds = list(range(seeds))
-        elif not (isinstance(seeds, list) and seeds and len(set(seeds)) == len(seeds)
-                  and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+        elif not (isinstance(seeds, list) and seeds
+                  and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
+                  and len(set(seeds)) == len(seeds)):
             raise self.invalid("campaign.seeds", seeds, "must be a count >= 1 or a list of distinct integers >= 0")
         overrides = [{field: seed for field in SEED_FIELDS} for seed in seeds]
         for i, override in enumerate(overrides):
