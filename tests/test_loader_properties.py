@@ -468,6 +468,9 @@ def check_campaign(folder: Path, document):
 @example(document={"base_scenario": "../scenarios"})  # IsADirectoryError
 @example(document={"base_scenario": "../figure.png"})  # UnicodeDecodeError
 @example(document={"seeds": [[1]]})  # TypeError: unhashable type
+@example(document={"seeds": 1_000_000})  # a million flights built before any is flown
+@example(document={"variations": {"random": {"samples": 10 ** 12, "fields": {"disturbances.gust.start": {"uniform": [1.0, 2.0]}}}}})
+@example(document={"variations": {"grid": {"disturbances.gust.amplitude": [0.5] * 200, "sensor_noise.seed": list(range(200))}}})
 def test_random_campaign_documents_load_or_name_a_field(campaign_folder, document):
     check_campaign(campaign_folder, document)
 

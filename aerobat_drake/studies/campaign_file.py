@@ -41,6 +41,7 @@ import copy
 import dataclasses
 import hashlib
 import itertools
+import math
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,10 @@ default free flight, the roll stand and a gust flight (README, "Performance"), t
 core-hour."""
 SEED_FIELDS = ("disturbances.turbulence.seed", "sensor_noise.seed", "sensing.seed")
 """The scenario's seeded fields, which a campaign's `seeds` set."""
+MAX_FLIGHTS = 10_000
+"""The most flights a campaign file may ask for (before flights that are the same are merged): about 60
+core-hours of 4 s flights. Checked, with every list's and count's length, before any flight's scenario is
+built."""
 PERTURBATIONS = ("wind", "disturbances", "regulator_faults", "sensor_noise", "model_error", "sensing")
 """The scenario's sections that say what a flight's disturbance was (recorded with every flight)."""
 
@@ -162,8 +167,9 @@ class _CampaignFile:
 
     def cases(self, variations: dict) -> list[dict]:
         cases = variations.get("cases", [{}])
-        if not isinstance(cases, list) or not cases:
-            raise self.invalid("campaign.variations.cases", cases, "must be a non-empty list of mappings")
+        if not isinstance(cases, list) or not 1 <= len(cases) <= MAX_FLIGHTS:
+            raise self.invalid("campaign.variations.cases", cases,
+                               f"must be a list of 1 to {MAX_FLIGHTS} mappings")
         for i, case in enumerate(cases):
             self._mapping(f"campaign.variations.cases[{i}]", case)
             self.scenario(f"campaign.variations.cases[{i}]", case)
@@ -173,10 +179,14 @@ class _CampaignFile:
         grid = self._mapping("campaign.variations.grid", variations.get("grid", {}))
         for path, values in grid.items():
             field = f"campaign.variations.grid.{path}"
-            if not isinstance(values, list) or not values:
-                raise self.invalid(field, values, "must be a non-empty list of values")
+            if not isinstance(values, list) or not 1 <= len(values) <= MAX_FLIGHTS:
+                raise self.invalid(field, values, f"must be a list of 1 to {MAX_FLIGHTS} values")
+        points = math.prod(len(values) for values in grid.values())
+        if points > MAX_FLIGHTS:
+            raise self.invalid("campaign.variations.grid", grid, f"has {points} points, more than {MAX_FLIGHTS} flights")
+        for path, values in grid.items():
             for j, value in enumerate(values):
-                self.scenario(f"{field}[{j}]", {path: value})
+                self.scenario(f"campaign.variations.grid.{path}[{j}]", {path: value})
         return [dict(zip(grid, point)) for point in itertools.product(*grid.values())]
 
     def random(self, variations: dict) -> list[dict]:
@@ -184,8 +194,8 @@ class _CampaignFile:
             return [{}]
         random = self._mapping("campaign.variations.random", variations["random"], ("samples", "seed", "fields"))
         samples, seed = random.get("samples"), random.get("seed", 0)
-        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-            raise self.invalid("campaign.variations.random.samples", samples, "must be an integer >= 1")
+        if isinstance(samples, bool) or not isinstance(samples, int) or not 1 <= samples <= MAX_FLIGHTS:
+            raise self.invalid("campaign.variations.random.samples", samples, f"must be an integer in [1, {MAX_FLIGHTS}]")
         self.check(check_seed, "campaign.variations.random.seed", seed)
         fields = self._mapping("campaign.variations.random.fields", random.get("fields"))
         if not fields:
@@ -204,8 +214,8 @@ class _CampaignFile:
                 options = bounds
             else:
                 options = spec["choice"]
-                if not isinstance(options, list) or not options:
-                    raise self.invalid(f"{field}.choice", options, "must be a non-empty list of values")
+                if not isinstance(options, list) or not 1 <= len(options) <= MAX_FLIGHTS:
+                    raise self.invalid(f"{field}.choice", options, f"must be a list of 1 to {MAX_FLIGHTS} values")
             for value in options:
                 self.scenario(field, {path: value})
         rng = np.random.default_rng(seed)
@@ -224,12 +234,13 @@ class _CampaignFile:
         if "seeds" not in self.raw:
             return [{}]
         seeds = self.raw["seeds"]
-        if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
+        if isinstance(seeds, int) and not isinstance(seeds, bool) and 1 <= seeds <= MAX_FLIGHTS:
             seeds = list(range(seeds))
-        elif not (isinstance(seeds, list) and seeds
+        elif not (isinstance(seeds, list) and 1 <= len(seeds) <= MAX_FLIGHTS
                   and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
                   and len(set(seeds)) == len(seeds)):
-            raise self.invalid("campaign.seeds", seeds, "must be a count >= 1 or a list of distinct integers >= 0")
+            raise self.invalid("campaign.seeds", seeds, f"must be a count in [1, {MAX_FLIGHTS}] or a list of 1 to "
+                               f"{MAX_FLIGHTS} distinct integers >= 0")
         overrides = [{field: seed for field in SEED_FIELDS} for seed in seeds]
         for i, override in enumerate(overrides):
             self.scenario(f"campaign.seeds[{i}]", override)
@@ -239,6 +250,9 @@ class _CampaignFile:
         variations = self._mapping("campaign.variations", self.raw.get("variations", {}), self.VARIATIONS)
         duration, seeds = self.duration(), self.seeds()
         cases, grid, random = self.cases(variations), self.grid(variations), self.random(variations)
+        count = len(cases) * len(grid) * len(random) * len(seeds)
+        if count > MAX_FLIGHTS:
+            raise self.error(f"campaign.variations and campaign.seeds ask for {count} flights, more than {MAX_FLIGHTS}")
         sources = {"campaign.duration": [duration], "campaign.variations.cases": cases,
                    "campaign.variations.grid": grid, "campaign.variations.random": random, "campaign.seeds": seeds}
         owner = {}
