@@ -233,6 +233,38 @@ def named_file(field: str, value: str, path: str | Path, where: str = "") -> Pat
     raise ConfigError(f"{field} = {value!r} is invalid: {path}: {reason}{where}")
 
 
+MAX_YAML_VALUES = 1_000_000
+"""The most values (scalars, lists and mappings, an alias's counted as often as it is used) a YAML document may
+stand for: aliases nested in aliases can make a short text stand for billions, which no loader walks."""
+
+
+def _values_in(data) -> int:
+    """How many values `data` (lists and mappings) holds, each shared list or mapping counted once per use; in
+    time linear in its distinct values.
+
+    Raises:
+        ConfigError: `data` holds itself (an alias inside its own anchor).
+    """
+    counts: dict[int, int] = {}
+    open_nodes: set[int] = set()  # the ancestors of what is being counted (depth first)
+    pending = [(data, False)]
+    while pending:
+        node, children_counted = pending.pop()
+        if not isinstance(node, (list, dict)) or id(node) in counts:
+            continue
+        children = list(node.values()) if isinstance(node, dict) else node
+        if children_counted:
+            counts[id(node)] = 1 + sum(counts.get(id(child), 1) for child in children)
+            open_nodes.discard(id(node))
+            continue
+        if id(node) in open_nodes:
+            raise ConfigError("the YAML is invalid: an alias stands inside its own anchor")
+        open_nodes.add(id(node))
+        pending.append((node, True))
+        pending.extend((child, False) for child in children)
+    return counts.get(id(data), 1)
+
+
 def parse_yaml(text: str, where: str = ""):
     """The YAML document in `text` as plain data, as Drake reads it: a tagged mapping with its tag under
     "_tag", the document's top-level keys that start with "_" (anchors, templates) dropped; `where` (e.g. " in campaign.yaml") ends the error message.
@@ -244,6 +276,13 @@ def parse_yaml(text: str, where: str = ""):
         data = yaml_load_data(text, private=True)
     except yaml.YAMLError as e:
         raise ConfigError(f"the YAML{where} does not parse: {_yaml_problem(e)}") from e
+    try:
+        values = _values_in(data)
+    except ConfigError as e:
+        raise ConfigError(f"{e}{where}") from None
+    if values > MAX_YAML_VALUES:
+        raise ConfigError(f"the YAML{where} is too large: its aliases stand for {values} values, more than "
+                          f"{MAX_YAML_VALUES}")
     if isinstance(data, dict):  # (Drake's own dropping fails on a key that is no string)
         data = {key: value for key, value in data.items() if not (isinstance(key, str) and key.startswith("_"))}
     return data

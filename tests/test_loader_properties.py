@@ -364,6 +364,8 @@ def test_mutated_scenario_documents_load_or_name_a_field(mutation):
                                         "base_scenario", "trim", "generator", "visualization"]) | st.text(max_size=8),
                        st.one_of(values(), values(), values(), BIG_VALUES), max_size=4))
 @example(document={0: 1.0})  # AttributeError in Drake's yaml_load_data
+@example(document={"wind": NestedAliases(8)})  # 435,848,050 values: a hang
+@example(document={"wind": SELF_CONTAINING})  # an endless walk
 def test_random_scenario_documents_load_or_name_a_field(document):
     check_loads_or_names_a_field(lambda: load_scenario(data=dump(document)))
 
