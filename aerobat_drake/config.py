@@ -276,6 +276,8 @@ def parse_yaml(text: str, where: str = ""):
         data = yaml_load_data(text, private=True)
     except yaml.YAMLError as e:
         raise ConfigError(f"the YAML{where} does not parse: {_yaml_problem(e)}") from e
+    except RecursionError:  # (PyYAML reads nested lists and mappings by recursion)
+        raise ConfigError(f"the YAML{where} does not parse: it nests lists or mappings too deep") from None
     try:
         values = _values_in(data)
     except ConfigError as e:

@@ -487,6 +487,7 @@ def test_mutated_campaign_documents_load_or_name_a_field(campaign_folder, mutati
 @settings(PROPERTY_SETTINGS, max_examples=20)
 @given(st.sampled_from(["wind: {open}0.0{close}", "plant: {open}0.0{close}", "{open}{close}"]),
        st.sampled_from([("[", "]"), ("{a: ", "}"), ("[{a: ", "}]")]), st.integers(1, 3000))
+@example("wind: {open}0.0{close}", ("[", "]"), 2000)  # RecursionError in PyYAML
 def test_deeply_nested_yaml_loads_or_names_a_field(template, brackets, depth):
     text = template.format(open=brackets[0] * depth, close=brackets[1] * depth)
     check_loads_or_names_a_field(lambda: load_scenario(data=text))
