@@ -340,7 +340,9 @@ def plain_wing_strip_geometry(chords, spanwise_positions, widths, span: float | 
     normal A's z; strip i's quarter-chord point at (quarter_chord_x, y_i, 0) in A.
 
     Args:
-        chords, spanwise_positions, widths: per strip, m (y from the wing's centre line; either sign).
+        chords: per strip, m.
+        spanwise_positions: per strip, y from the wing's centre line (either sign), m.
+        widths: per strip, m.
         span: tip-to-tip span for the lifting line, m; default 2·max(|y| + width/2).
         quarter_chord_x: chordwise offset(s) of the quarter-chord points in A, m.
         body_index: index of A in the body_poses list.

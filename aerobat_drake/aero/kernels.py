@@ -38,7 +38,10 @@ def strip_airflow(X, V, wind, slot, p_LQ, e_c, e_n, law, lift_slope, law_paramet
         X: (K, 3, 4) [R_WL | p_WL] of the strip-carrying bodies.
         V: (K, 6) their spatial velocities [ω_WL; v_WLo] in W, rad/s and m/s.
         wind: (3,) wind velocity in W, m/s.
-        slot, p_LQ, e_c, e_n: the strips' bodies (N,) and geometry in their body frames L (N, 3).
+        slot: (N,) each strip's body, a row of X and V.
+        p_LQ: (N, 3) the strips' quarter-chord points Q in their bodies' frames L, m.
+        e_c: (N, 3) the strips' chordwise unit vectors (to the leading edge) in L.
+        e_n: (N, 3) the strips' normal unit vectors in L.
         law: LIFT_LAW_CODES of the high-α model; lift_slope a0, 1/rad.
         law_parameters: (5,) cl_max, then the fitted law's k0, k1, k2, k3 (k3 in rad).
         drag_parameters: (N, 4) per strip ½ρcΔy·d0, ½ρcΔy·d1, d2, d3 (rad) of C_D = d0 − d1 cos(d2|α_w| + d3).
@@ -96,10 +99,12 @@ def wagner_equations(speed, alpha_hat, phi0, downwash_matrix, wagner_gain, wagne
     ẋ_k = (2b_k/c)·(A_k (U α̂ − φ0 K α̂ − K (x1 + x2)) − U x_k).
 
     Args:
-        speed, alpha_hat: (N,) U (m/s) and α̂ (rad).
+        speed: (N,) U, m/s.
+        alpha_hat: (N,) α̂, rad.
         phi0: φ0 = 1 − A1 − A2.
         downwash_matrix: (N, N) the lifting line's map r ↦ w.
-        wagner_gain: (2, N) 2 b_k A_k / c_i, 1/m; wagner_rate: (2, N) 2 b_k / c_i, 1/m.
+        wagner_gain: (2, N) 2 b_k A_k / c_i, 1/m.
+        wagner_rate: (2, N) 2 b_k / c_i, 1/m.
     Returns M (2N, 2N), 1/s, and c (2N,), rad/s.
     """
     n = speed.shape[0]
@@ -153,9 +158,14 @@ def strip_loads(gamma_matrix, downwash_matrix, phi0, alpha_hat, xi, speed, u_c, 
     """The lifting line's Γ and downwash, the strip lifts and forces, and one wrench per body.
 
     Args:
-        gamma_matrix, downwash_matrix: (N, N) the lifting line's maps r ↦ Γ, r ↦ w, r_i = U_i (φ0 α̂_i + x1_i + x2_i).
+        gamma_matrix: (N, N) the lifting line's map r ↦ Γ, r_i = U_i (φ0 α̂_i + x1_i + x2_i).
+        downwash_matrix: (N, N) the lifting line's map r ↦ w.
         xi: (2N,) the lag states [x1; x2]; lift_factor (N,) ρΔy, kg/m²; the airflow as `strip_airflow` returns it.
-        X, slot, p_LQ, e_c, e_n: the bodies' poses and the strips' geometry, as in `strip_airflow`.
+        X: the bodies' poses, as in `strip_airflow`.
+        slot: the strips' bodies, as in `strip_airflow`.
+        p_LQ: the strips' quarter-chord points, as in `strip_airflow`.
+        e_c: the strips' chordwise unit vectors, as in `strip_airflow`.
+        e_n: the strips' normal unit vectors, as in `strip_airflow`.
 
     Returns:
         Γ (N,) m²/s; w (N,) m/s; lift ρUΓΔy (N,) N; a_c, a_n (N,) the force components along e_c and e_n, N
@@ -249,7 +259,11 @@ def wake_lag_equations(speed, alpha_hat, phi0, wagner_gain, wagner_rate, wake_do
     of the strips' circulation Γ = ½a0c (r − φ0 w), r = U (φ0 α̂ + x1 + x2), λ_n = wake_rate_n · mean(U).
 
     Args:
-        speed, alpha_hat, phi0, wagner_gain, wagner_rate: as in `wagner_equations`.
+        speed: as in `wagner_equations`.
+        alpha_hat: as in `wagner_equations`.
+        phi0: as in `wagner_equations`.
+        wagner_gain: as in `wagner_equations`.
+        wagner_rate: as in `wagner_equations`.
         wake_downwash: (N, m) W, the downwash of the Fourier coefficients, 1/m.
         wake_fit: (m, N) P, the Fourier coefficients of ½a0c·(r − φ0 w), so that G = P (r − φ0 W ζ), m.
         wake_fit_downwash: (m, m) φ0 P W.

@@ -150,9 +150,10 @@ class OrbitTrackingCollocation(CollocationController):
             the cycle's end.
         authority: a (6), m.
         command_weights: R (6, 6) of the offsets' cost, 1/m² (default `config.command_weight`·I).
-        roll_integral_gain, roll_integral_limit, roll_integral_band: k_i (1/s), the largest shift of the roll
-            reference (rad) and the error band it integrates in (rad) of the integral action (:class:`Cascade`);
-            its state, the shift k_i ∫ e dt (rad), is discrete state.
+        roll_integral_gain: k_i of the integral action (:class:`Cascade`), 1/s; its state, the shift
+            k_i ∫ e dt of the roll reference (rad), is discrete state.
+        roll_integral_limit: the largest shift of the roll reference, rad.
+        roll_integral_band: the roll error band the integral action integrates in, rad.
     """
 
     def __init__(self, model: PredictionModel, config: Collocation, orbit, authority, command_weights=None,

@@ -284,8 +284,9 @@ class PredictionModel:
             generator: a GeneratorConfig (frequency, initial crank angle); the default config if None.
 
         Raises:
-            FileNotFoundError, ValueError: a missing file, an unknown format version or malformed arrays
-            (the message names the file and the field).
+            FileNotFoundError: a missing file.
+            ValueError: an unknown format version or malformed arrays (the message names the file and the
+                field).
         """
         from aerobat_drake.robot.generator import GeneratorConfig
         from aerobat_drake.robot.regulators import RegulatorConfig

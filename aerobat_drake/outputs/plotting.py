@@ -302,7 +302,8 @@ def plot_frontal_snapshots(times: np.ndarray, strip_bound_vortex_W: np.ndarray, 
         strip_bound_vortex_W: (K, 6N) per strip its two bound-vortex end points in W, m (strips: left wing
             root → tip, then right wing root → tip).
         strip_force_W: (K, 3N) each strip's force in W, N.
-        p_WB, roll_pitch_yaw: (K, 3) body origin in W (m) and Drake RollPitchYaw of R_WB (rad).
+        p_WB: (K, 3) body origin in W, m.
+        roll_pitch_yaw: (K, 3) Drake RollPitchYaw of R_WB, rad.
         instants: times to draw, s; each is shown at its nearest sample, which must lie within one sample
             interval.
         scale: arrow length per unit force, m/N.

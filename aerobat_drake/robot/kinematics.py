@@ -241,7 +241,9 @@ def solve_armwing(crank_angle: float, l3b: float, l5a: float, l5b: float,
 
     Args:
         crank_angle: θ1, radians (any value; the mechanism is 2π-periodic in it).
-        l3b, l5a, l5b: regulator lengths, metres, inside their strokes.
+        l3b: regulator length, metres, inside its stroke.
+        l5a: likewise.
+        l5b: likewise.
         geometry: link lengths and pivots.
         previous: a nearby solution to continue from (for sweeps); by default the reference branch.
 

@@ -167,7 +167,8 @@ class InertialEstimator(LeafSystem):
         airspeed: the probe's (imu.AirspeedConfig: noise, lag).
         config: EstimatorConfig.
         gravity_W: (3) m/s².
-        initial_rpy, initial_air_velocity_B: the prior at t = 0 (rad; m/s in B); biases start at zero.
+        initial_rpy: the prior attitude at t = 0, rad; biases start at zero.
+        initial_air_velocity_B: the prior air velocity at t = 0, m/s in B.
     """
 
     def __init__(self, imu, airspeed, config: EstimatorConfig, gravity_W, initial_rpy, initial_air_velocity_B):

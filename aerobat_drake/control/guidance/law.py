@@ -183,7 +183,8 @@ class Guidance(LeafSystem):
         geometry: the path's (paths.py).
         period: s, a wing beat over `config.samples_per_cycle`.
         pitch: the pitch reference, rad (Drake RollPitchYaw: positive nose down).
-        initial_position, initial_velocity: the body's at t = 0, m and m/s in W.
+        initial_position: the body's at t = 0, m in W.
+        initial_velocity: the body's at t = 0, m/s in W.
     """
 
     def __init__(self, geometry, config: GuidanceConfig, period: float, pitch: float,
