@@ -23,10 +23,11 @@ markdown_extensions:
       permalink: true
   - admonition
   - pymdownx.superfences
+  # The home page and the results page include the README's sections (its <!-- --8<-- [start:NAME] -->
+  # markers), and the tutorial its script, so that there is one copy of each.
   - pymdownx.snippets:
+      base_path: ["."]
       check_paths: true
-  - pymdownx.arithmatex:
-      generic: true
 
 plugins:
   - search
