@@ -386,26 +386,43 @@ def _check_finite(diagram: Diagram, root_context, time_s: float) -> None:
             raise SimulationDiverged(f"the state of system '{system.get_name()}' became non-finite by t = {time_s:.4f} s")
 
 
+PROGRESS_LINES = 10
+"""Lines of progress a flight writes off a terminal: one per tenth of the flight."""
+
+
 class _Progress:
-    """A one-line progress bar on stderr: simulated time, realtime factor and ETA."""
+    """The flight's progress on stderr: simulated time, wall time and the ETA. On a terminal one line redrawn in
+    place (carriage returns); off one (a log file, a pipe) one line per tenth of the flight, PROGRESS_LINES
+    lines in all, so that a log holds a line to read rather than a frame per check."""
 
     def __init__(self, duration: float, enabled: bool):
         self._duration, self._enabled, self._start = duration, enabled, time.perf_counter()
+        self._stream = sys.stderr
+        isatty = getattr(self._stream, "isatty", None)
+        self._redraw = bool(isatty and isatty())
+        self._lines_written = 0
 
     def update(self, t: float) -> None:
         if not self._enabled:
             return
-        elapsed = time.perf_counter() - self._start
         fraction = min(1.0, t / self._duration)
+        if not self._redraw:
+            # The tenths passed; the tolerance absorbs the round-off of t summed from check intervals (t reaches
+            # 0.3 s as 0.30000000000000004 or 0.29999999999999993).
+            tenths = int(fraction * PROGRESS_LINES + 1e-9)
+            if tenths <= self._lines_written:
+                return
+            self._lines_written = tenths
+        elapsed = time.perf_counter() - self._start
         eta = elapsed * (1 - fraction) / fraction if fraction > 0 else float("nan")
         bar = "#" * int(30 * fraction)
-        sys.stderr.write(f"\r[{bar:<30}] t = {t:6.3f} / {self._duration:.3f} s  wall {elapsed:6.1f} s  "
-                         f"ETA {eta:6.1f} s")
-        sys.stderr.flush()
+        text = f"[{bar:<30}] t = {t:6.3f} / {self._duration:.3f} s  wall {elapsed:6.1f} s  ETA {eta:6.1f} s"
+        self._stream.write(f"\r{text}" if self._redraw else f"{text}\n")
+        self._stream.flush()
 
     def close(self) -> None:
-        if self._enabled:
-            sys.stderr.write("\n")
+        if self._enabled and self._redraw:
+            self._stream.write("\n")
 
 
 def _advance(diagram: Diagram, simulator: Simulator, t: float | None) -> None:
