@@ -17,6 +17,9 @@ hooks:
 exclude_docs: |
   /hooks.py
 
+extra_css:
+  - stylesheets/extra.css
+
 markdown_extensions:
   - tables
   - toc:
@@ -28,6 +31,7 @@ markdown_extensions:
   - pymdownx.snippets:
       base_path: ["."]
       check_paths: true
+      dedent_subsections: true
 
 plugins:
   - search
