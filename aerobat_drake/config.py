@@ -1,7 +1,7 @@
 """Typed configuration: validation helpers and YAML loading.
 
 Each system's config dataclass lives beside the system (``PlantConfig`` in plant.py, ``AeroConfig`` in
-aero.py, ...) and has a ``validate(path)`` method that calls the ``check_*`` helpers here. Loading goes
+aero/indicial_aero.py, ...) and has a ``validate(path)`` method that calls the ``check_*`` helpers here. Loading goes
 through :func:`load_typed`, which first walks the YAML against the dataclass so that an unknown key, a
 wrong type or an unknown tag is reported with its full path (``scenario.plant.time_step``), then loads it
 with Drake's ``yaml_load_typed`` and validates the ranges.

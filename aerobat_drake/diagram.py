@@ -11,8 +11,9 @@ With control, the regulators' commands come from the scenario's controller (cont
     plant ──state──> body_sensor ──body state, crank angle, air velocity──> controller ──Ω──> regulators
     regulators ──[L, L̇]────────────────────────────────────────────┘
 
-With a path (paths.py), the guidance (guidance.py) takes the reference's place: body_sensor ──position──>
-guidance ──[roll, pitch, altitude]──> controller; the diagram's signal "reference" is its output.
+With a path (control/guidance/paths.py), the guidance (control/guidance/law.py) takes the reference's place:
+body_sensor ──position──> guidance ──[roll, pitch, altitude]──> controller; the diagram's signal "reference" is its
+output.
 
 `build_diagram` is a straight line of sections, each owning its part of the scenario: `_add_robot` (plant,
 generator, regulators), `_add_aero`, `_add_wind`, `_add_sensing` (the body sensor and what a scenario puts

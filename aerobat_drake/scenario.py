@@ -18,7 +18,7 @@ one of them keeps its own value. `with_fidelity` applies a profile to a Scenario
             forces stepped with every plant step, the logs at 1 kHz
     fast    the plant at 1.25e-4 s, Σ_Aero stepped every 1 ms (8 plant steps; its forces held between),
             the logs at 500 Hz: validated against `paper` on the default free flight, the roll stand and a
-            gust flight (README, "Performance"; aerobat-benchmark --sections profiles)
+            gust flight (docs/performance.md; aerobat-benchmark --sections profiles)
 
 The Wagner lags' fastest time constant is about 8 ms (the tip strip, c/(2U·0.3)) and a wing beat 100 ms, so
 1 ms of Σ_Aero is resolved; the plant's step sets the linkage's and the body's first-order discretisation
@@ -97,7 +97,7 @@ class InitialCondition:
     position: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
     """p_WB, m."""
     roll_pitch_yaw: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    """Body attitude as Drake RollPitchYaw of R_WB, rad (positive pitch = nose down: see README)."""
+    """Body attitude as Drake RollPitchYaw of R_WB, rad (positive pitch = nose down: docs/model.md, Conventions)."""
     velocity: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
     """v_WB of the body origin, expressed in W, m/s."""
     angular_velocity: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -223,11 +223,11 @@ class Scenario:
     flight; the default) or ``!Collocation`` (control/controller.py: the paper's within-cycle collocation
     program at 200 Hz)."""
     reference: ReferenceConfig = dataclasses.field(default_factory=reference_at_trim)
-    """Default: the paper's roll steps at the free flight's own mean pitch (README, "Does it fly?": the
+    """Default: the paper's roll steps at the free flight's own mean pitch (docs/does_it_fly.md: the
     paper's −10° is beyond the free robot's pitch authority)."""
     path: PathChoice = None
-    """A path to follow (paths.py: ``!Circle``, ``!FigureEight`` or ``!Waypoints``), with its guidance
-    (guidance.py), which then sets the controller's reference in place of `reference`'s roll and altitude
+    """A path to follow (control/guidance/paths.py: ``!Circle``, ``!FigureEight`` or ``!Waypoints``), with its guidance
+    (control/guidance/law.py), which then sets the controller's reference in place of `reference`'s roll and altitude
     steps (keeping its initial pitch); none by default."""
     visualization: VisualizationConfig = dataclasses.field(default_factory=VisualizationConfig)
     """The Meshcat replay (used when the diagram is built with a Meshcat)."""

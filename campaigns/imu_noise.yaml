@@ -5,7 +5,7 @@
 # the IMU it flies with. Values in rad/s/sqrt(Hz), rad/s, rad/s/sqrt(s), m/s^2/sqrt(Hz), m/s^2, m/s^2/sqrt(s).
 # 40 flights of 4 s.
 base_scenario: ../scenarios/banking_turn_imu.yaml
-fidelity: paper                  # as the README's results were flown (campaigns fly "fast" unless told)
+fidelity: paper                  # as docs/sensors.md's results were flown (campaigns fly "fast" unless told)
 duration: 4.0
 variations:
   cases:

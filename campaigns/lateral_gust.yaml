@@ -2,7 +2,7 @@
 # roll criteria's window 1.3-3.8 s (the same ten starts for every amplitude; the calm flight is flown once).
 # 9 amplitudes x 10 starts + 1 calm flight = 91 flights of 4 s (about 22 s of one core each here); the
 # amplitudes are finer between 0.25 and 0.5 m/s, where the share that meets the roll criteria falls.
-base_scenario: ../scenarios/banking_turn_10hz.yaml  # the flight the README's results are of
+base_scenario: ../scenarios/banking_turn_10hz.yaml  # the flight docs/campaigns.md's results are of
 fidelity: paper                  # as they were flown (campaigns fly "fast" unless told)
 duration: 4.0                                   # s: the roll criteria's window ends at 3.8 s
 variations:

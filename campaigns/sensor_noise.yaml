@@ -2,7 +2,7 @@
 # and 4 deg on roll, pitch and yaw with 10 times as many deg/s on the rates; the attitude alone at 0.1,
 # 0.25 and 0.5 deg; the rates alone at 1, 2.5 and 5 deg/s; five noise seeds each (the noise-free flight is
 # flown once). Values in radians and rad/s. 61 flights of 4 s.
-base_scenario: ../scenarios/banking_turn_10hz.yaml  # the flight the README's results are of
+base_scenario: ../scenarios/banking_turn_10hz.yaml  # the flight docs/campaigns.md's results are of
 fidelity: paper                  # as they were flown (campaigns fly "fast" unless told)
 duration: 4.0
 variations:

@@ -1,7 +1,7 @@
 # Each of the six regulators stuck (held where it is) at 1.0 s, as the bank begins, whatever the controller
 # commands; one driven to the end of its stroke instead; and the fault-free flight for reference.
 # 8 flights of 4 s.
-base_scenario: ../scenarios/banking_turn_10hz.yaml  # the flight the README's results are of
+base_scenario: ../scenarios/banking_turn_10hz.yaml  # the flight docs/campaigns.md's results are of
 fidelity: paper                  # as they were flown (campaigns fly "fast" unless told)
 duration: 4.0
 variations:

@@ -27,6 +27,6 @@ reference:
     - [3.8, 0.0]
   # pitch_steps: not given, so the free flight's own mean pitch from aerobat_drake/models/trim.json
   # (-4.2 deg, 4.2 deg nose up at the level trim): the paper's -10 deg is beyond the free robot's pitch authority
-  # (scenarios/banking_turn_paper_pitch.yaml flies it; README, "Does it fly?").
+  # (scenarios/banking_turn_paper_pitch.yaml flies it; docs/does_it_fly.md).
 # initial: not given, so the free robot's periodic flight in aerobat_drake/models/trim.json (aerobat-trim),
 # at the start of a wing beat, with its Wagner lag states: a trimmed start.

@@ -1,5 +1,5 @@
 # The paper's banking turn at the paper's constant 10 Hz, without the throttle: the flight that was the
-# default before the frequency became a control input (README, "Throttle"). The free robot's periodic flight
+# default before the frequency became a control input (docs/throttle.md). The free robot's periodic flight
 # at 10 Hz with the regulators held at L3b 7.384, L5a 10.40, L5b 11.526 mm (trim.free_flight_lengths): 5.4 deg
 # nose up, 2.13 m/s, sinking 0.27 m/s; the cycle MPC on that flight's flap-cycle map (no frequency input, no
 # altitude), holding its mean pitch. Its start, as numbers: that flight's state at a cycle's start and its

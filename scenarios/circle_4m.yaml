@@ -1,5 +1,5 @@
 # The circle of scenarios/circle.yaml at a radius of 4 m: the tightest circle the throttled flight holds
-# with its bank inside the guidance's limit (README, "Following a path"; the 3 m circle has the bank at its
+# with its bank inside the guidance's limit (docs/paths.md; the 3 m circle has the bank at its
 # limit most of the way round). Run it with aerobat-banking-turn --scenario scenarios/circle_4m.yaml.
 base_scenario: circle.yaml
 duration: 12.5

@@ -6,7 +6,7 @@ Without --scenario it runs the code's defaults, which are the paper's banking tu
 scenarios/banking_turn.yaml); any scenario runs (without a controller, without aerodynamics, any mount).
 Writes into the output folder:
 
-    metrics.json           the run's metrics (angles in degrees; see README); those that need the
+    metrics.json           the run's metrics (angles in degrees; docs/results.md); those that need the
                            controller (roll error against the reference, `mpc`) are null without one
     logs.npz               every logged signal (time in `time_<name>`, samples in `<name>`, columns = time)
     top_view.png           the horizontal trajectory with the robot drawn at intervals (and the path to

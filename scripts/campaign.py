@@ -3,8 +3,8 @@
     aerobat-campaign --campaign campaigns/lateral_gust.yaml --out results/lateral_gust [--workers N]
     aerobat-campaign --campaign FILE --out DIR --scheduler tcp://HOST:8786
 
-The campaign file names a base scenario and its variations (aerobat_drake/studies/campaign_file.py, README "Robustness
-campaigns"); a bad one is rejected with the field named before any flight starts. Without --scheduler the
+The campaign file names a base scenario and its variations (aerobat_drake/studies/campaign_file.py,
+docs/campaigns.md); a bad one is rejected with the field named before any flight starts. Without --scheduler the
 flights run on a LocalCluster of N worker processes (default: one per core). Each flight's result is written
 to DIR/flights/<id>.json the moment it finishes; run the same command again to resume a campaign that was
 stopped. At the end: DIR/flights.csv, DIR/summary.json, DIR/summary.md and the plots DIR/*.png.

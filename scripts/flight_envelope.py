@@ -2,7 +2,7 @@
 
 The wings follow the prescribed gait of kinematics.py (10 Hz crank, nominal regulators) while the body
 moves at a fixed horizontal velocity U along world x with a fixed pitch (nose-up positive, degrees at
-this edge only); there is no body rotation. For each high-α model of aero.py the periodic response of
+this edge only); there is no body rotation. For each high-α model of aero/indicial_aero.py the periodic response of
 the Wagner states over one flap cycle is solved for the sampled gait (the trapezoidal rule on the system's
 own A_ξ, B_ξ·y1 at the samples, and the periodic initial state from the monodromy matrix:
 aerobat_drake.flight.trim.cycle_average), then the forces are averaged over the cycle:
@@ -16,7 +16,7 @@ aerobat_drake.flight.trim.cycle_average), then the forces are averaged over the 
 Prints one table per lift law and planform layout and the conditions with thrust >= 0 and lift >= weight
 (and those with thrust >= 0 and 0.9 <= lift/weight < 1); writes all the numbers as JSON (atomically).
 The body moves steadily here: the free robot's body bobs with every wing beat, which costs it about a
-third of this lift (README, "Does it fly?").
+third of this lift (docs/does_it_fly.md).
 """
 
 import argparse

@@ -80,7 +80,7 @@ def test_cost_section_measures_each_variant_against_the_paper_model():
 @pytest.mark.skipif(not panel_method_available(), reason="needs PteraSoftware (pip install -e '.[uvlm]')")
 def test_coarse_panel_run_of_the_steady_wing():
     """The flat AR 3.6 rectangle at 5° on 3 × 6 panels a wing: its lift slope between the panel method's
-    converged 3.39 /rad (6 × 12: README) less 10 % and Helmbold's low-aspect-ratio formula
+    converged 3.39 /rad (6 × 12: docs/aero_validation.md) less 10 % and Helmbold's low-aspect-ratio formula
     2πAR/(2 + √(AR² + 4)) = 3.70 /rad, and no side force to speak of (the two wings mirror each other)."""
     config = ValidationConfig(chordwise_panels=3, spanwise_panels=6, steady_steps=60)
     run = run_panel_method(panel_parameters(config, CASES[0], fine=False))

@@ -29,7 +29,7 @@ MET_CRITERIA = ("no_tumble", "roll_rms_error", "roll_max_error", "turn_towards_b
 """The paper's criteria (analysis.FLIGHT_CRITERIA) that the free flight meets (the altitude with the
 throttle)."""
 MISSED_CRITERIA = ("pitch_mean", "pitch_swing")
-"""Those it misses (README, "Does it fly?")."""
+"""Those it misses (docs/does_it_fly.md)."""
 
 
 def run(scenario):
@@ -134,7 +134,7 @@ def test_full_banking_turn_flies_the_bank(full_run):
 @pytest.mark.xfail(strict=True, reason=(
     "physics: the free robot's periodic flights inside the regulator strokes trim at most about 5–6° nose "
     "up (its level flight on the throttle 4.2°); holding the paper's −10° departs nose-up once the regulators saturate, and the flapping "
-    "swings the pitch by 2.5–3°, not 4–12° (README, 'Does it fly?')"))
+    "swings the pitch by 2.5–3°, not 4–12° (docs/does_it_fly.md)"))
 def test_full_banking_turn_meets_the_papers_pitch(full_run):
     _, _, metrics = full_run
     assert_meets(metrics, MISSED_CRITERIA)

@@ -122,6 +122,6 @@ def _roll_step_rms(controller) -> float:
 
 def test_the_cascade_tracks_a_roll_step_better_than_the_cycle_mpc_alone(scenario):
     """The same start and step, the same window: the cascade's inner loop adds within-cycle roll control to
-    the same outer loop, so its error is smaller (measured: README, "The cascade")."""
+    the same outer loop, so its error is smaller (measured: docs/cascade.md)."""
     alone, cascade = _roll_step_rms(None), _roll_step_rms(scenario.controller)
     assert cascade < alone, (math.degrees(cascade), math.degrees(alone))

@@ -1,7 +1,7 @@
 """Σ_Aero's per-step strip arithmetic, compiled with Numba: the airflow at the strips, the Wagner equations'
 matrices, one RK4 step of the lag states, and the strip loads summed into body wrenches.
 
-`IndicialAero` (aero.py) calls these once per plant step; the formulas are those of aero.py's module
+`IndicialAero` (indicial_aero.py) calls these once per plant step; the formulas are those of indicial_aero.py's module
 docstring. On the robot's 16 strips each is a few hundred floating-point operations, so written as NumPy
 expressions they cost far more in per-call overhead (tens of small temporaries) than in arithmetic; as
 compiled loops they take a few microseconds. Arrays are float64 and C-contiguous; N strips on K bodies.

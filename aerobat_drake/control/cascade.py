@@ -16,11 +16,11 @@ the gait ((Ω_i − Ω_g)ᵀR(Ω_i − Ω_g), the offsets that move both wings a
 each knot the periodic flight's own within-cycle attitude and rates at that knot's crank phase, z*(φ_k),
 shifted by the roll and pitch the reference asks for beyond the flight's own cycle means, and the roll by
 an integral of its error (`Cascade.roll_integral_gain`). Tracking the orbit instead of a constant is what
-keeps a within-cycle controller from chasing the flapping's own swing (README, "Does it fly?"); the bound
+keeps a within-cycle controller from chasing the flapping's own swing (docs/does_it_fly.md); the bound
 keeps the two loops from fighting over the gait. Its offset δ = Ω_1 − Ω_g is held until its next tick, and
 the cascade commands Ω_g(t) + δ: a gait change at a cycle's start reaches the regulators at once. The
 outer loop reads the regulators' state less [δ, 0] (the lengths its own gait gives), so that it does not
-take the inner loop's offsets into its next gait (README, "The cascade").
+take the inner loop's offsets into its next gait (docs/cascade.md).
 
 z*(φ) is recorded once per process from the scenario's trimmed start (a periodic flight) flown for one
 cycle with the regulators held at the flap-cycle model's lengths (flight.periodic_orbit): the same
@@ -71,7 +71,7 @@ class Cascade:
     the offsets switch between ±authority within each wing beat, the within-cycle roll and pitch rates
     they drive (−1.7 and −0.8 rad/s off the orbit at a cycle's start, 0.13 s into the bank) are what the
     outer loop samples, and its response tumbles the robot within 0.5 s; with r = 1e6/m² the offsets stay
-    a fraction of a millimetre and the two loops fly the bank together (README, "The cascade")."""
+    a fraction of a millimetre and the two loops fly the bank together (docs/cascade.md)."""
     authority: list[float] = dataclasses.field(default_factory=lambda: [1e-3] * NUM_REGULATORS)
     """a (6), m: the inner loop's commands stay within the gait ± a (and the strokes), per regulator
     [left L3b, L5a, L5b, right L3b, L5a, L5b]."""
@@ -85,7 +85,7 @@ class Cascade:
     """k_i, 1/s: the inner loop's roll reference is shifted by k_i ∫ e dt, e the roll error against the
     reference on the orbit (z_ref's roll at the tick's crank angle less the measured roll), integrated over
     the ticks (0: no integral action): the offset-free roll. Measured on the default banking turn, the mean
-    roll error over 2.0–3.8 s is −0.59° without it and −0.27° with 3/s (README, "The cascade")."""
+    roll error over 2.0–3.8 s is −0.59° without it and −0.27° with 3/s (docs/cascade.md)."""
     roll_integral_limit: float = math.radians(5.0)
     """The largest shift k_i ∫ e dt, rad (the integral is clipped to it: no wind-up at a stroke's end)."""
     roll_integral_band: float = math.radians(2.0)

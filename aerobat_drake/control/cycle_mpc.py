@@ -64,7 +64,7 @@ class CycleMPC:
     pitch error, a 2 rad/s roll rate, a 0.5 rad/s pitch rate, a 0.5 m/s change of speed or sideslip and a
     0.2 m/s change of climb rate; the yaw rate is free (a bank turns the robot). Pitch and climb weigh
     most because the free robot departs nose-up once its climb rate or pitch run away and its
-    regulators saturate (README, "Does it fly?"); a stiffer roll weight banks faster and departs."""
+    regulators saturate (docs/does_it_fly.md); a stiffer roll weight banks faster and departs."""
     command_weight: float = 1.0 / (1e-3)**2
     """r, per m² of Ω − L* (a 1 mm offset from the periodic flight's lengths costs 1): keeps the gait near
     the flight the model was linearised at, where the linear map holds."""

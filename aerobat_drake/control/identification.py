@@ -84,7 +84,7 @@ class FullModelMoments:
     """The full model's moment about the robot's CoM over one crank cycle in a prescribed, periodic motion.
 
     The plant (plant.py) places every body for a crank angle φ, the regulator lengths L and rates L̇
-    (`AerobatPlant.set_posture`) and the body's attitude and spatial velocity; `IndicialAero` (aero.py)
+    (`AerobatPlant.set_posture`) and the body's attitude and spatial velocity; `IndicialAero` (aero/indicial_aero.py)
     gives the moment about the CoM of all bodies, in B. The Wagner lag states obey the linear
     time-periodic ξ̇ = A_ξ(t) ξ + B_ξ(t) y1(t) along the motion; their periodic solution ξ(0) = ξ(T) is
     found exactly for the trapezoidal discretisation on the samples (monodromy), so each moment is the

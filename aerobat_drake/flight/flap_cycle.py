@@ -266,7 +266,7 @@ def periodic_flight(cycle_map: FlapCycleMap, x0, lengths0, xi0, mean_pitch: floa
 
     An analysis tool and aerobat-trim's level-flight search: each solve takes hundreds of wing beats (tens
     of minutes here). At 10 Hz, level flight at the paper's −10° mean pitch drives L5a to its minimum and
-    stops there with residuals left (README, "Does it fly?").
+    stops there with residuals left (docs/does_it_fly.md).
 
     Raises:
         RuntimeError: if the residuals stay above the tolerance (naming them).
@@ -534,7 +534,7 @@ def level_flight_trim(handles, lengths, speed: float, pitch: float, lower, upper
 def flights_over_frequency(cycle_map: FlapCycleMap, flight: PeriodicFlight, frequencies) -> list[dict]:
     """The periodic flights with `flight`'s lengths held at each of `frequencies` (Hz), each searched from the
     last: per frequency its mean pitch (rad), speed and climb rate (m/s) and the crank motor's cycle-mean
-    mechanical power (W). (The motor's power against the frequency, README "Throttle".)"""
+    mechanical power (W). (The motor's power against the frequency, docs/throttle.md.)"""
     x, xi, rows = np.array(flight.state, dtype=float), np.asarray(flight.xi, dtype=float), []
     lengths = flight.regulator_lengths
     for frequency in frequencies:

@@ -21,7 +21,7 @@ tolerances, i.e. whether the model can fly level at that pitch at all.
 The gait here is prescribed on a body in steady flight: the body does not bob. In free flight the
 flapping wings (45 % of the mass) make the body recoil within every cycle, and at the same mean speed,
 pitch and lengths the free robot's mean lift is about a third lower (flap_cycle.py solves the free
-robot's own periodic flights; README, "Does it fly?").
+robot's own periodic flights; docs/does_it_fly.md).
 
 Angles are radians in Drake's RollPitchYaw convention (positive pitch = nose down); moments are about the
 robot's centre of mass, in the body frame (positive y moment = nose down).
@@ -128,7 +128,7 @@ class TrimConfig:
     throttle_headroom: float = 2.5
     """Hz the level trim's frequency keeps below the top of `generator.frequency_range`, the throttle left to
     climb with (about +0.12 m/s per Hz). Without it the widest stroke margin of a level flight is at the
-    range's top: the margin grows with the frequency (README "Throttle")."""
+    range's top: the margin grows with the frequency (docs/throttle.md)."""
     free_flight_lengths: list[float] = dataclasses.field(default_factory=lambda: [7.384e-3, 10.4e-3, 11.526e-3])
     """[L3b, L5a, L5b] (both wings, m) of the free robot's periodic flight that the banking turn starts from
     and its cycle-scale controller is linearised at (flap_cycle.periodic_orbit) [A]. The free robot cannot

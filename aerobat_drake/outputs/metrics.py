@@ -277,7 +277,7 @@ FLIGHT_CRITERIA = {
     "altitude_change": Criterion(
         "altitude change −0.5…+2.5 m over the flight", lambda m: -0.5 <= m["displacement_m"][2] <= 2.5),
 }
-"""The paper's flight criteria of the banking turn (README, "Results against the paper"), by name."""
+"""The paper's flight criteria of the banking turn (docs/results.md), by name."""
 
 ROLL_CRITERIA = ("no_tumble", "roll_rms_error", "roll_max_error")
 """The criteria of the bank itself: no tumble, the roll tracked within the paper's accuracy."""

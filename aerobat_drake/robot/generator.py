@@ -35,7 +35,7 @@ class GeneratorConfig:
     """θ1 at t = 0, rad (the reference's start, −90°)."""
     frequency_range: list[float] = dataclasses.field(default_factory=lambda: [6.0, 15.0])
     """[min, max] of the commanded frequency, Hz [A]: a flapper of the robot's size reaches about 11 Hz
-    (Liu et al. 2019); the upper end leaves room to ask what a faster motor would buy (README, "Throttle")."""
+    (Liu et al. 2019); the upper end leaves room to ask what a faster motor would buy (docs/throttle.md)."""
     max_frequency_rate: float = 20.0
     """The largest rate of change of the frequency, Hz/s [A]: the motor's acceleration (2 Hz within a wing
     beat at 10 Hz)."""

@@ -101,7 +101,7 @@ class EstimatorConfig:
     per cycle: the bank and the turn are far from the level flight it was linearised at), which the filter
     takes for white noise, and a constant tilt error of the inertial filter is to it a constant error of the
     map. Flown once at the datasheet's noise it helps a little (0.43° of attitude error at the cycle's start,
-    0.49° without); over many seeds it is not measured (README, "Flying on sensors")."""
+    0.49° without); over many seeds it is not measured (docs/sensors.md)."""
     map_process_noise_std: list[float] = dataclasses.field(default_factory=lambda: [
         0.0038, 0.0129, 0.0275, 0.0972, 0.0351, 0.0109, 0.0088, 0.0314])
     """√diag(Q_map) for x = [roll, pitch, ωx, ωy, ωz, vx, vy, vz] (rad, rad/s, m/s): the RMS one-cycle

@@ -79,8 +79,8 @@ class ImuConfig:
     """Standard deviation of the constant bias of each accelerometer axis, drawn once per flight, m/s² [A]: 2 mg,
     what is left after the pre-flight (six-position) calibration a flight controller makes. Uncalibrated a
     MEMS accelerometer's zero-g offset is of order 20 mg; an accelerometer bias b leaves up to b/g of tilt
-    that no estimator on these sensors can tell from the attitude in level flight (20 mg: 1.1°; README,
-    "Flying on sensors", for the banking turn flown so). The gyroscope is not calibrated: the estimator
+    that no estimator on these sensors can tell from the attitude in level flight (20 mg: 1.1°;
+    docs/sensors.md, for the banking turn flown so). The gyroscope is not calibrated: the estimator
     learns its bias in flight."""
     accel_bias_random_walk: float = 0.1e-3 * STANDARD_GRAVITY / math.sqrt(100.0)
     """Acceleration random walk, m/s²/√s [A]: a bias instability of 0.1 mg reached over 100 s."""
@@ -133,7 +133,7 @@ class PositionFixConfig:
 
 @dataclasses.dataclass
 class SensingConfig:
-    """What the robot measures when it flies on sensors (the README's "Flying on sensors"); off by default,
+    """What the robot measures when it flies on sensors (docs/sensors.md); off by default,
     when the controller reads the plant's true state (sensors.BodySensor)."""
 
     imu: ImuConfig = dataclasses.field(default_factory=ImuConfig)

@@ -1,4 +1,4 @@
-"""Σ_Aero against a panel method: the plain-wing harness (aero_harness.py) and PteraSoftware's unsteady
+"""Σ_Aero against a panel method: the plain-wing harness (aero/plain_wing.py) and PteraSoftware's unsteady
 ring-vortex lattice method on the same wing and motions (`aerobat-validate-aero`, scripts/validate_aero.py).
 
 The wing is the robot's extended wing as a flat rectangle (span 0.414 m, chord 0.1155 m, aspect ratio 3.6,

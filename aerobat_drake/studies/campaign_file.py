@@ -56,7 +56,7 @@ from aerobat_drake.sensing.imu import SensingConfig
 
 DEFAULT_FIDELITY = "fast"
 """The campaigns' fidelity profile unless a campaign file names another: validated against "paper" on the
-default free flight, the roll stand and a gust flight (README, "Performance"), twice as many flights per
+default free flight, the roll stand and a gust flight (docs/performance.md), twice as many flights per
 core-hour."""
 SEED_FIELDS = ("disturbances.turbulence.seed", "sensor_noise.seed", "sensing.seed")
 """The scenario's seeded fields, which a campaign's `seeds` set."""

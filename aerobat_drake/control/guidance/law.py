@@ -57,7 +57,7 @@ class GuidanceConfig:
 
     bank_limit: float = math.radians(18.75)
     """φ_max, the largest roll commanded, rad: the largest roll reference under which the cycle MPC holds a
-    steady bank on the model (README, "Following a path")."""
+    steady bank on the model (docs/paths.md)."""
     speed: typing.Optional[float] = None
     """The speed the path's turns are checked at, m/s (a turn tighter than V²/(g tan φ_max) is an error);
     None: the trimmed free flight's horizontal speed (models/trim.json)."""
@@ -73,10 +73,10 @@ class GuidanceConfig:
     """k_I, the turn rate per metre-second of the cross-track error's integral, rad/(m·s²)."""
     turn_efficiency: float = 0.75
     """η, the share of the coordinated turn rate g tan φ / V that the robot turns at when commanded φ
-    (measured on the model: 0.75 for steady banks of 12.5–18.75°; README, "Following a path")."""
+    (measured on the model: 0.75 for steady banks of 12.5–18.75°; docs/paths.md)."""
     bank_rate_limit: float = math.radians(25.0)
     """The fastest change of the roll command, rad/s: on the throttled flight a step of the roll reference
-    from 18.75° to 0 tumbles the robot, the same change over 0.8 s does not (README, "Following a path")."""
+    from 18.75° to 0 tumbles the robot, the same change over 0.8 s does not (docs/paths.md)."""
     lead_time: float = 0.45
     """t_lead: the curvature is taken V·t_lead ahead of the closest point, s: about the bank's response
     time (0.25 s to 63 %) and half the time the rate limit takes to a 15° bank (0.3 s). Measured on a 4 m

@@ -17,7 +17,7 @@ a window of arc length (which keeps the progress along a path that crosses itsel
 being flown) and the signed cross-track error (positive left of the path). Beyond its ends a path continues
 straight along its end courses, so every position has a closest point.
 
-Each path carries the settings of the guidance that follows it (guidance.py's `GuidanceConfig`), and its
+Each path carries the settings of the guidance that follows it (law.py's `GuidanceConfig`), and its
 validation checks every turn against them: a turn of radius R needs a bank tan φ = V²/(g R) at speed V
 (the coordinated turn), so with the guidance's bank limit φ_max at the trimmed speed no turn may be
 tighter than V²/(g tan φ_max); the error names the leg and that radius.
@@ -37,7 +37,7 @@ PROGRESS_WINDOW = (-0.5, 1.0)
 passes of a path over the same place (a lap, a figure-eight's crossing), and more than a body moves
 between two samples."""
 TURNS = ("right", "left")
-"""The sense of a turn: "right" is clockwise seen from above (a positive bank, README's Conventions)."""
+"""The sense of a turn: "right" is clockwise seen from above (a positive bank, docs/model.md's Conventions)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,7 +233,7 @@ class _Loops:
     climb: float = 0.0
     """Altitude gained (m; negative: lost) evenly over the laps, after the lead-in."""
     guidance: GuidanceConfig = dataclasses.field(default_factory=GuidanceConfig)
-    """How the path is followed (guidance.py)."""
+    """How the path is followed (law.py)."""
 
     def _validate_loops(self, path: str) -> None:
         check_positive(f"{path}.radius", self.radius)
@@ -318,7 +318,7 @@ class Waypoints:
     turn_radius: float = 3.0
     """The corners' radius, m."""
     guidance: GuidanceConfig = dataclasses.field(default_factory=GuidanceConfig)
-    """How the path is followed (guidance.py)."""
+    """How the path is followed (law.py)."""
 
     def validate(self, path: str) -> None:
         if len(self.waypoints) < 2:
