@@ -2,6 +2,8 @@ site_name: aerobat_drake
 site_description: A Drake model of the Aerobat, a bat-inspired morphing-wing flapping robot, and the controllers that bank it
 docs_dir: docs
 strict: true
+validation:
+  anchors: warn          # a link to a heading that is not there fails the strict build
 
 theme:
   name: material
