@@ -5,8 +5,8 @@
     aerobat-campaign --campaign FILE --out DIR --scheduler tls://HOST:8786 --tls-ca-file CA.pem --tls-cert CERT.pem \
         --tls-key KEY.pem
 
-The campaign file names a base scenario and its variations (aerobat_drake/studies/campaign_file.py, README "Robustness
-campaigns"); a bad one is rejected with the field named before any flight starts. Without --scheduler the
+The campaign file names a base scenario and its variations (aerobat_drake/studies/campaign_file.py,
+docs/campaigns.md); a bad one is rejected with the field named before any flight starts. Without --scheduler the
 flights run on a LocalCluster of N worker processes (default: one per core) on the loopback, with --tls
 authenticated by a certificate made for the run. A running scheduler is reached over TLS at a tls:// address
 (the certificate files, or Dask's distributed.comm.tls configuration); a plain address of another machine is

@@ -101,7 +101,7 @@ class EstimatorConfig:
     per cycle: the bank and the turn are far from the level flight it was linearised at), which the filter
     takes for white noise, and a constant tilt error of the inertial filter is to it a constant error of the
     map. Flown once at the datasheet's noise it helps a little (0.43° of attitude error at the cycle's start,
-    0.49° without); over many seeds it is not measured (README, "Flying on sensors")."""
+    0.49° without); over many seeds it is not measured (docs/sensors.md)."""
     map_process_noise_std: list[float] = dataclasses.field(default_factory=lambda: [
         0.0038, 0.0129, 0.0275, 0.0972, 0.0351, 0.0109, 0.0088, 0.0314])
     """√diag(Q_map) for x = [roll, pitch, ωx, ωy, ωz, vx, vy, vz] (rad, rad/s, m/s): the RMS one-cycle
@@ -167,7 +167,8 @@ class InertialEstimator(LeafSystem):
         airspeed: the probe's (imu.AirspeedConfig: noise, lag).
         config: EstimatorConfig.
         gravity_W: (3) m/s².
-        initial_rpy, initial_air_velocity_B: the prior at t = 0 (rad; m/s in B); biases start at zero.
+        initial_rpy: the prior attitude at t = 0, rad; biases start at zero.
+        initial_air_velocity_B: the prior air velocity at t = 0, m/s in B.
     """
 
     def __init__(self, imu, airspeed, config: EstimatorConfig, gravity_W, initial_rpy, initial_air_velocity_B):
