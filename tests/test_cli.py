@@ -42,7 +42,7 @@ BAD_CAMPAIGNS = {  # file text (the base scenario beside it), what the message m
     "empty interval": ("variations: {random: {samples: 3, fields: {disturbances.gust.start: {uniform: [2.0, 1.0]}}}}\n",
                        "campaign.variations.random.fields.disturbances.gust.start.uniform = [2.0, 1.0] is invalid"),
     "no samples": ("variations: {random: {samples: 0, fields: {disturbances.gust.start: {uniform: [1.0, 2.0]}}}}\n",
-                   "campaign.variations.random.samples = 0 is invalid: must be an integer >= 1"),
+                   "campaign.variations.random.samples = 0 is invalid: must be an integer in [1, 10000]"),
     "bad seeds": ("seeds: [1, 1]\n", "campaign.seeds = [1, 1] is invalid"),
     "set twice": ("seeds: 2\nvariations: {grid: {sensor_noise.seed: [4]}}\n",
                   "campaign.seeds and campaign.variations.grid both set sensor_noise.seed"),
